@@ -13,6 +13,7 @@ set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
 option(REDLAB_WARNINGS_AS_ERRORS "Treat warnings in RedLab's own code as errors" ON)
 option(REDLAB_SANITIZE "Build everything with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(REDLAB_TSAN "Build everything with ThreadSanitizer (clang; scripts/build --tsan)" OFF)
 option(REDLAB_BUILD_TESTS "Build the test suite" ON)
 option(REDLAB_BUILD_BENCHMARKS "Build the Google Benchmark targets under tests/bench" ON)
 
@@ -21,6 +22,10 @@ include(cmake/RedlabWarnings.cmake)
 if(REDLAB_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
+endif()
+# ThreadSanitizer: its own build (build-tsan/); not with REDLAB_SANITIZE or REDLAB_FUZZ.
+if(REDLAB_TSAN)
+  include(cmake/RedlabThreadSanitizer.cmake)
 endif()
 
 # libFuzzer targets under tests/fuzz (scripts/run-fuzz). Needs clang; instruments every library

@@ -1,6 +1,8 @@
 # redlab::app — the command line: argument handling and wiring only.
 add_library(redlab_app
   commands.cpp
+  command_errors.cpp
+  suggest.cpp
   # -- analyze command --
   analyze_command.cpp
   # -- sim command --
@@ -20,12 +22,7 @@ target_sources(redlab_app PRIVATE
   run_command.cpp
   table_command.cpp
   run/dashboard.cpp
-  run/run_commands.cpp
-  run/run_stats.cpp
-  run/sim_calibration.cpp
-  run/sim_child.cpp
   run/table_text.cpp
-  run/table_worker.cpp
   run/terminal.cpp)
 # -- study --
 target_sources(redlab_app PRIVATE study_command.cpp study/report.cpp)

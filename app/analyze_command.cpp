@@ -1,11 +1,9 @@
 // `redlab analyze`: argument handling and printing for the configuration analysis. The analysis
-// itself is redlab::analysis (estimators/); the output formats are specified in app/docs/analyze.md.
+// itself is redlab::estimators::analysis (estimators/); the output formats are specified in app/docs/analyze.md.
 #include <cmath>
 #include <cstdio>
-#include <filesystem>
 #include <memory>
 #include <optional>
-#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -16,17 +14,15 @@
 #include "commands.hpp"
 #include "redlab/estimators/analysis.hpp"
 #include "redlab/estimators/block.hpp"
+#include "redlab/estimators/number_text.hpp"
 #include "redlab/rig/block_file.hpp"
 
 namespace redlab::app {
 namespace {
 
-namespace an = redlab::analysis;
+namespace an = redlab::estimators::analysis;
 // Keys keep the order in which they are written, which is the order of app/docs/analyze.md.
 using json = nlohmann::ordered_json;
-
-// Exit codes (app/docs/analyze.md) and UsageError, for a command line that cannot be carried out
-// as given: command_errors.hpp.
 
 struct AnalyzeArgs {
   std::string block;
@@ -58,8 +54,7 @@ struct AnalyzeOptions {
 
 bool given(const CLI::Option* o) { return o->count() > 0; }
 
-/// Shortest text that reads back as the same double.
-std::string num(double v) { return fmt::format("{}", v); }
+using estimators::number_text;
 
 // ---------------------------------------------------------------- argument checks
 
@@ -72,31 +67,18 @@ void require_only_with(const CLI::Option* o, bool allowed, const char* mode) {
 void check_probability(const char* option, double p) {
   if (!(p > 0.0 && p < 1.0)) {
     throw UsageError(fmt::format("{} {} is out of range: a probability strictly between 0 and 1 is needed",
-                                 option, num(p)));
+                                 option, number_text(p)));
   }
 }
 
 void check_step(double step_deg) {
   if (!(step_deg >= an::kMinSweepStep_deg && step_deg <= an::kMaxSweepStep_deg)) {
-    throw UsageError(fmt::format("--step {} is out of range {}..{} (deg)", num(step_deg),
-                                 num(an::kMinSweepStep_deg), num(an::kMaxSweepStep_deg)));
+    throw UsageError(fmt::format("--step {} is out of range {}..{} (deg)", number_text(step_deg),
+                                 number_text(an::kMinSweepStep_deg), number_text(an::kMaxSweepStep_deg)));
   }
 }
 
 std::string block_head(const std::string& spec) { return spec.substr(0, spec.find(':')); }
-
-Block resolve(const std::string& spec) {
-  try {
-    return rig::resolve_block(spec);
-  } catch (const BlockError& e) {
-    // A spec that is neither a usable preset nor a file is a usage error; a file that exists but
-    // cannot be used is not.
-    if (std::filesystem::exists(spec)) {
-      throw;
-    }
-    throw UsageError(e.what());
-  }
-}
 
 // ---------------------------------------------------------------- JSON
 
@@ -108,10 +90,10 @@ json range_json(const std::optional<an::Range>& r) {
   return r ? json{{"min", r->min}, {"max", r->max}} : json(nullptr);
 }
 
-json block_json(const Block& block, const char* mode) {
+json block_json(const estimators::Block& block, const char* mode) {
   json sensors = json::array();
   for (int s = 0; s < block.sensor_count(); ++s) {
-    const Sensor& sensor = block.sensor(s);
+    const estimators::Sensor& sensor = block.sensor(s);
     json channels = json::array();
     json axes = json::array();
     for (int c : sensor.channels) {
@@ -120,7 +102,7 @@ json block_json(const Block& block, const char* mode) {
     }
     sensors.push_back({{"sensor", s + 1},
                        {"name", sensor.name},
-                       {"kind", sensor.kind == SensorKind::kDualAxis ? "dual-axis" : "single-axis"},
+                       {"kind", sensor.kind == estimators::SensorKind::kDualAxis ? "dual-axis" : "single-axis"},
                        {"channels", channels},
                        {"axes", axes}});
   }
@@ -139,7 +121,7 @@ json failed_json(const std::vector<int>& failed) {
   return a;
 }
 
-json failures_json(const Block& block, const an::FailureAnalysis& fa) {
+json failures_json(const estimators::Block& block, const an::FailureAnalysis& fa) {
   json out = block_json(block, "failures");
   out["max_failures"] = fa.options.max_failures;
   out["p_fa"] = fa.options.p_fa;
@@ -151,9 +133,9 @@ json failures_json(const Block& block, const an::FailureAnalysis& fa) {
                      {"working_channels", fc.accuracy.working_channels},
                      {"rank", fc.accuracy.rank},
                      {"observable", fc.accuracy.observable},
-                     {"variance", cov ? vec_json(cov->variance_inD) : json(nullptr)},
-                     {"trace", cov ? json(cov->trace_inD) : json(nullptr)},
-                     {"max_eigenvalue", cov ? json(cov->max_eigenvalue_inD) : json(nullptr)},
+                     {"variance", cov ? vec_json(cov->variance_D) : json(nullptr)},
+                     {"trace", cov ? json(cov->trace_D) : json(nullptr)},
+                     {"max_eigenvalue", cov ? json(cov->max_eigenvalue_D) : json(nullptr)},
                      {"parity_dim", fc.accuracy.observable ? json(fc.parity_dim) : json(nullptr)},
                      {"detectable", fc.detectable},
                      {"isolable", fc.isolable},
@@ -167,47 +149,47 @@ json failures_json(const Block& block, const an::FailureAnalysis& fa) {
                        {"observable_cases", s.observable_cases},
                        {"detectable_cases", s.detectable_cases},
                        {"isolable_cases", s.isolable_cases},
-                       {"component_variance", range_json(s.component_variance_inD)},
-                       {"x_variance", range_json(s.x_variance_inD)},
-                       {"y_variance", range_json(s.y_variance_inD)},
-                       {"z_variance", range_json(s.z_variance_inD)},
-                       {"trace", range_json(s.trace_inD)},
-                       {"max_eigenvalue", range_json(s.max_eigenvalue_inD)}});
+                       {"component_variance", range_json(s.component_variance_D)},
+                       {"x_variance", range_json(s.x_variance_D)},
+                       {"y_variance", range_json(s.y_variance_D)},
+                       {"z_variance", range_json(s.z_variance_D)},
+                       {"trace", range_json(s.trace_D)},
+                       {"max_eigenvalue", range_json(s.max_eigenvalue_D)}});
   }
   out["summary"] = summary;
   return out;
 }
 
-json rotation_json(const Block& block, const an::RotationSweep& sw) {
+json rotation_json(const estimators::Block& block, const an::RotationSweep& sw) {
   json out = block_json(block, "rotation");
   out["failed"] = sw.failed_sensor + 1;
   out["step_deg"] = sw.step_deg;
   json points = json::array();
   for (const an::RotationPoint& p : sw.points) {
     points.push_back({{"angle_deg", p.angle_deg},
-                      {"variance", p.variance_inD ? vec_json(*p.variance_inD) : json(nullptr)},
-                      {"I", optional_number(p.I_inD2)},
-                      {"sum_I", optional_number(p.sum_I_inD2)}});
+                      {"variance", p.variance_D ? vec_json(*p.variance_D) : json(nullptr)},
+                      {"I", optional_number(p.I_D2)},
+                      {"sum_I", optional_number(p.sum_I_D2)}});
   }
   out["points"] = points;
   out["optimum_deg"] = optional_number(sw.optimum_deg);
-  out["minimum_I"] = optional_number(sw.minimum_I_inD2);
-  out["sum_I"] = range_json(sw.sum_I_inD2);
+  out["minimum_I"] = optional_number(sw.minimum_I_D2);
+  out["sum_I"] = range_json(sw.sum_I_D2);
   return out;
 }
 
-json alpha_json(const Block& block, const an::AlphaSweep& sw) {
+json alpha_json(const estimators::Block& block, const an::AlphaSweep& sw) {
   json out = block_json(block, "alpha");
   out["step_deg"] = sw.step_deg;
   json points = json::array();
   for (const an::AlphaPoint& p : sw.points) {
     points.push_back({{"angle_deg", p.alpha_deg},
-                      {"trace", optional_number(p.trace_inD)},
-                      {"worst_single_failure_trace", optional_number(p.worst_single_failure_trace_inD)}});
+                      {"trace", optional_number(p.trace_D)},
+                      {"worst_single_failure_trace", optional_number(p.worst_single_failure_trace_D)}});
   }
   out["points"] = points;
   out["optimum_deg"] = optional_number(sw.optimum_deg);
-  out["minimum_trace"] = optional_number(sw.minimum_trace_inD);
+  out["minimum_trace"] = optional_number(sw.minimum_trace_D);
   return out;
 }
 
@@ -215,7 +197,7 @@ json reliability_point_json(const an::ReliabilityPoint& p) {
   return {{"t_hours", p.t_h}, {"p_works", p.p_works}, {"p_detect", p.p_detect}, {"p_isolate", p.p_isolate}};
 }
 
-json reliability_json(const Block& block, const an::Reliability& r) {
+json reliability_json(const estimators::Block& block, const an::Reliability& r) {
   json out = block_json(block, "reliability");
   out["lambda_per_hour"] = r.lambda_per_h;
   out["hours"] = r.hours;
@@ -261,10 +243,10 @@ std::string range_text(const std::optional<an::Range>& r) {
   return fmt::format("{:.4f}..{:.4f}", r->min, r->max);
 }
 
-void print_header(const Block& block) {
+void print_header(const estimators::Block& block) {
   int dual = 0;
-  for (const Sensor& s : block.sensors()) {
-    dual += s.kind == SensorKind::kDualAxis ? 1 : 0;
+  for (const estimators::Sensor& s : block.sensors()) {
+    dual += s.kind == estimators::SensorKind::kDualAxis ? 1 : 0;
   }
   const std::string kinds = dual == 0                        ? "single-axis"
                             : dual == block.sensor_count() ? "dual-axis"
@@ -274,11 +256,11 @@ void print_header(const Block& block) {
   fmt::print("Unit D: noise variance of one channel; LS error covariance (N^T N)^-1 D\n");
 }
 
-void print_failures(const Block& block, const an::FailureAnalysis& fa) {
+void print_failures(const estimators::Block& block, const an::FailureAnalysis& fa) {
   print_header(block);
   fmt::print("Parity test: p_fa = {}, p_md = {}; MDB = largest minimum detectable bias over the working "
              "channels, in channel sigma\n\n",
-             num(fa.options.p_fa), num(fa.options.p_md));
+             number_text(fa.options.p_fa), number_text(fa.options.p_md));
   std::size_t failed_width = 6;
   for (const an::FailureCase& fc : fa.cases) {
     failed_width = std::max(failed_width, failed_text(fc.failed_sensors).size());
@@ -295,8 +277,8 @@ void print_failures(const Block& block, const an::FailureAnalysis& fa) {
     }
     const an::Covariance& c = *fc.accuracy.covariance;
     fmt::print("{:<{}}  {:>4}  {:>7}  {:>7}  {:>7}  {:>7}  {:>7}  {:>6}  {:>7}  {:>7}\n", failed, failed_width,
-               fc.accuracy.rank, fixed4(c.variance_inD.x()), fixed4(c.variance_inD.y()),
-               fixed4(c.variance_inD.z()), fixed4(c.trace_inD), fixed4(c.max_eigenvalue_inD),
+               fc.accuracy.rank, fixed4(c.variance_D.x()), fixed4(c.variance_D.y()),
+               fixed4(c.variance_D.z()), fixed4(c.trace_D), fixed4(c.max_eigenvalue_D),
                fc.detectable ? "yes" : "no", fc.isolable ? "yes" : "no",
                fc.worst_mdb_inSigma ? fmt::format("{:.2f}", *fc.worst_mdb_inSigma) : std::string("-"));
   }
@@ -307,67 +289,67 @@ void print_failures(const Block& block, const an::FailureAnalysis& fa) {
   fmt::print("{}\n{}\n", shead, std::string(shead.size(), '-'));
   for (const an::FailureSummary& s : fa.summary) {
     fmt::print("{:>6}  {:>5}  {:>10}  {:>14}  {:>14}  {:>14}  {:>14}  {:>14}  {:>6}  {:>7}\n", s.failures, s.cases,
-               s.observable_cases, range_text(s.component_variance_inD), range_text(s.x_variance_inD),
-               range_text(s.y_variance_inD), range_text(s.z_variance_inD), range_text(s.trace_inD),
+               s.observable_cases, range_text(s.component_variance_D), range_text(s.x_variance_D),
+               range_text(s.y_variance_D), range_text(s.z_variance_D), range_text(s.trace_D),
                s.detectable_cases, s.isolable_cases);
   }
 }
 
-void print_rotation(const Block& block, const an::RotationSweep& sw) {
+void print_rotation(const estimators::Block& block, const an::RotationSweep& sw) {
   print_header(block);
-  fmt::print("Rotation about z with sensor {} failed, step {} deg\n", sw.failed_sensor + 1, num(sw.step_deg));
+  fmt::print("Rotation about z with sensor {} failed, step {} deg\n", sw.failed_sensor + 1, number_text(sw.step_deg));
   fmt::print("I = sum over x,y,z of (mean variance - component variance)^2, in D^2; "
              "sum_I = I summed over every single failed sensor\n\n");
   const std::string head = fmt::format("{:>9}  {:>7}  {:>7}  {:>7}  {:>10}  {:>10}", "angle_deg", "var_x", "var_y",
                                        "var_z", "I", "sum_I");
   fmt::print("{}\n{}\n", head, std::string(head.size(), '-'));
   for (const an::RotationPoint& p : sw.points) {
-    if (!p.variance_inD) {
-      fmt::print("{:>9}  not observable\n", num(p.angle_deg));
+    if (!p.variance_D) {
+      fmt::print("{:>9}  not observable\n", number_text(p.angle_deg));
       continue;
     }
-    fmt::print("{:>9}  {:>7}  {:>7}  {:>7}  {:>10.6f}  {:>10}\n", num(p.angle_deg), fixed4(p.variance_inD->x()),
-               fixed4(p.variance_inD->y()), fixed4(p.variance_inD->z()), *p.I_inD2,
-               p.sum_I_inD2 ? fmt::format("{:.6f}", *p.sum_I_inD2) : std::string("-"));
+    fmt::print("{:>9}  {:>7}  {:>7}  {:>7}  {:>10.6f}  {:>10}\n", number_text(p.angle_deg), fixed4(p.variance_D->x()),
+               fixed4(p.variance_D->y()), fixed4(p.variance_D->z()), *p.I_D2,
+               p.sum_I_D2 ? fmt::format("{:.6f}", *p.sum_I_D2) : std::string("-"));
   }
   fmt::print("\n");
   if (sw.optimum_deg) {
-    fmt::print("optimum: {} deg (first minimum of I, I = {:.6f} D^2)\n", num(*sw.optimum_deg), *sw.minimum_I_inD2);
+    fmt::print("optimum: {} deg (first minimum of I, I = {:.6f} D^2)\n", number_text(*sw.optimum_deg), *sw.minimum_I_D2);
   } else {
     fmt::print("optimum: none (sensor {} failed leaves the block not observable)\n", sw.failed_sensor + 1);
   }
-  if (sw.sum_I_inD2) {
-    fmt::print("sum_I over the sweep: min {:.6f}, max {:.6f} D^2 (spread {:.3g} D^2)\n", sw.sum_I_inD2->min,
-               sw.sum_I_inD2->max, sw.sum_I_inD2->max - sw.sum_I_inD2->min);
+  if (sw.sum_I_D2) {
+    fmt::print("sum_I over the sweep: min {:.6f}, max {:.6f} D^2 (spread {:.3g} D^2)\n", sw.sum_I_D2->min,
+               sw.sum_I_D2->max, sw.sum_I_D2->max - sw.sum_I_D2->min);
   } else {
     fmt::print("sum_I: undefined (some single failure leaves the block not observable)\n");
   }
 }
 
-void print_alpha(const Block& block, const an::AlphaSweep& sw) {
+void print_alpha(const estimators::Block& block, const an::AlphaSweep& sw) {
   print_header(block);
   fmt::print("Sweep of the turn angle alpha of every sensor about its face normal, 0..{} deg, step {} deg\n",
-             num(an::kAlphaSweepEnd_deg), num(sw.step_deg));
+             number_text(an::kAlphaSweepEnd_deg), number_text(sw.step_deg));
   fmt::print("trace = vector variance with all sensors working; worst_1 = largest trace over single failures (D)"
              "\n\n");
   const std::string head = fmt::format("{:>9}  {:>8}  {:>8}", "alpha_deg", "trace", "worst_1");
   fmt::print("{}\n{}\n", head, std::string(head.size(), '-'));
   for (const an::AlphaPoint& p : sw.points) {
-    fmt::print("{:>9}  {:>8}  {:>8}\n", num(p.alpha_deg), p.trace_inD ? fixed4(*p.trace_inD) : "-",
-               p.worst_single_failure_trace_inD ? fixed4(*p.worst_single_failure_trace_inD) : "-");
+    fmt::print("{:>9}  {:>8}  {:>8}\n", number_text(p.alpha_deg), p.trace_D ? fixed4(*p.trace_D) : "-",
+               p.worst_single_failure_trace_D ? fixed4(*p.worst_single_failure_trace_D) : "-");
   }
   fmt::print("\n");
   if (sw.optimum_deg) {
-    fmt::print("optimum: alpha = {} deg (trace = {:.4f} D)\n", num(*sw.optimum_deg), *sw.minimum_trace_inD);
+    fmt::print("optimum: alpha = {} deg (trace = {:.4f} D)\n", number_text(*sw.optimum_deg), *sw.minimum_trace_D);
   } else {
     fmt::print("optimum: none (no alpha is observable)\n");
   }
 }
 
-void print_reliability(const Block& block, const an::Reliability& r) {
+void print_reliability(const estimators::Block& block, const an::Reliability& r) {
   print_header(block);
   fmt::print("Every sensor fails independently at {} per hour; works = remaining channels have rank 3\n\n",
-             num(r.lambda_per_h));
+             number_text(r.lambda_per_h));
   const std::string chead = fmt::format("{:>6}  {:>8}  {:>8}  {:>10}  {:>8}", "failed", "subsets", "working",
                                         "detectable", "isolable");
   fmt::print("{}\n{}\n", chead, std::string(chead.size(), '-'));
@@ -379,9 +361,9 @@ void print_reliability(const Block& block, const an::Reliability& r) {
                                        "P_isolate");
   fmt::print("{}\n{}\n", head, std::string(head.size(), '-'));
   for (const an::ReliabilityPoint& p : r.grid) {
-    fmt::print("{:>10}  {:>10.6f}  {:>10.6f}  {:>10.6f}\n", num(p.t_h), p.p_works, p.p_detect, p.p_isolate);
+    fmt::print("{:>10}  {:>10.6f}  {:>10.6f}  {:>10.6f}\n", number_text(p.t_h), p.p_works, p.p_detect, p.p_isolate);
   }
-  fmt::print("\nat T = {} h: P_works = {:.6f}, P_detect = {:.6f}, P_isolate = {:.6f}\n", num(r.at_end.t_h),
+  fmt::print("\nat T = {} h: P_works = {:.6f}, P_detect = {:.6f}, P_isolate = {:.6f}\n", number_text(r.at_end.t_h),
              r.at_end.p_works, r.at_end.p_detect, r.at_end.p_isolate);
 }
 
@@ -416,7 +398,7 @@ void run(const AnalyzeArgs& a, const AnalyzeOptions& o) {
                                  a.block));
   }
 
-  const Block block = resolve(a.block);
+  const estimators::Block block = rig::resolve_block(a.block);  // a bad spec or file: usage (2)
   an::AnalysisOptions options;
   options.p_fa = a.p_fa;
   options.p_md = a.p_md;
@@ -444,10 +426,10 @@ void run(const AnalyzeArgs& a, const AnalyzeOptions& o) {
     }
     if (!(std::isfinite(a.lambda_per_h) && a.lambda_per_h >= 0.0)) {
       throw UsageError(fmt::format("--lambda {} is out of range: a failure rate per hour >= 0 is needed",
-                                   num(a.lambda_per_h)));
+                                   number_text(a.lambda_per_h)));
     }
     if (!(std::isfinite(a.hours) && a.hours > 0.0)) {
-      throw UsageError(fmt::format("--hours {} is out of range: a duration > 0 is needed", num(a.hours)));
+      throw UsageError(fmt::format("--hours {} is out of range: a duration > 0 is needed", number_text(a.hours)));
     }
     if (a.grid_points < 2) {
       throw UsageError(fmt::format("--grid {} is out of range: at least 2 points are needed", a.grid_points));
@@ -486,7 +468,12 @@ void add_analyze_command(CLI::App& app) {
   opts->grid = sub->add_option("--grid", args->grid_points, "number of time points 0..T (default 11)");
   opts->pfa = sub->add_option("--pfa", args->p_fa, "false-alarm probability of the parity test (default 1e-3)");
   opts->pmd = sub->add_option("--pmd", args->p_md, "missed-detection probability for the MDB (default 1e-2)");
-  sub->callback([args, opts] { report_errors("analyze", [&] { run(*args, *opts); }, true); });
+  sub->callback([args, opts] {
+    run_subcommand("analyze", [&] {
+      run(*args, *opts);
+      return kExitOk;
+    });
+  });
 }
 
 }  // namespace redlab::app

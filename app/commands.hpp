@@ -1,7 +1,8 @@
 #pragma once
 /// Registration of the `redlab` subcommands. Each add_*_command() attaches one subcommand to the
-/// CLI11 app and sets its callback; the callback returns through CLI::RuntimeError(code) on
-/// failure after printing a message that names what was wrong and what to do.
+/// CLI11 app and sets its callback; on failure the callback prints a message that names what was
+/// wrong and what to do, then throws CLI::RuntimeError(code) with a status of
+/// app/docs/exit-codes.md (run_subcommand() in command_errors.hpp does both).
 
 #include <CLI/CLI.hpp>
 

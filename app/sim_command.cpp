@@ -12,7 +12,6 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
-#include <filesystem>
 #include <memory>
 #include <optional>
 #include <sstream>
@@ -26,16 +25,15 @@
 #include "command_errors.hpp"
 #include "commands.hpp"
 #include "redlab/estimators/block.hpp"
+#include "redlab/estimators/number_text.hpp"
 #include "redlab/rig/block_file.hpp"
 #include "redlab/rig/sim_rig.hpp"
 
 namespace redlab::app {
 namespace {
 
-
 /// Longest command line accepted on stdin (bytes, newline excluded).
 constexpr std::size_t kMaxCommandLine = 1024;
-
 
 struct SimArgs {
   std::string block{"n4-octa"};
@@ -50,16 +48,7 @@ struct SimArgs {
   bool unit_spread{false};
 };
 
-std::string num(double v) { return fmt::format("{}", v); }
-
-Block resolve(const std::string& spec) {
-  try {
-    return rig::resolve_block(spec);
-  } catch (const BlockError& e) {
-    if (std::filesystem::exists(spec)) throw;
-    throw UsageError(e.what());
-  }
-}
+using estimators::number_text;
 
 std::uint32_t parse_base_id(const std::string& text) {
   std::uint32_t value = 0;
@@ -80,8 +69,8 @@ std::uint32_t parse_base_id(const std::string& text) {
 
 rig::SimRigConfig make_config(const SimArgs& a) {
   if (!(a.rate_Hz >= rig::kSimMinRate_Hz && a.rate_Hz <= rig::kSimMaxRate_Hz)) {
-    throw UsageError(fmt::format("--rate {} is out of range {}..{} (Hz)", num(a.rate_Hz), num(rig::kSimMinRate_Hz),
-                                 num(rig::kSimMaxRate_Hz)));
+    throw UsageError(fmt::format("--rate {} is out of range {}..{} (Hz)", number_text(a.rate_Hz), number_text(rig::kSimMinRate_Hz),
+                                 number_text(rig::kSimMaxRate_Hz)));
   }
   if (a.modbus_port < 0 || a.modbus_port > 65535) {
     throw UsageError(fmt::format("--modbus-port {} is out of range 0..65535 (0 picks a free port)", a.modbus_port));
@@ -91,7 +80,7 @@ rig::SimRigConfig make_config(const SimArgs& a) {
     throw UsageError("--link names the serial pty; it cannot be used with --can");
   }
   rig::SimRigConfig c;
-  c.block = resolve(a.block);
+  c.block = rig::resolve_block(a.block);  // a bad spec or block file: usage (2)
   c.rate_Hz = a.rate_Hz;
   c.seed = a.seed;
   c.unit_spread = a.unit_spread;
@@ -259,7 +248,7 @@ class Controller {
     if (!factor || *factor < 0.0) {
       return fmt::format("error: noise factor '{}' is not a number >= 0 (1 = nominal)", w[1]);
     }
-    return result_text(rig_.set_noise_factor(*factor), fmt::format("noise {}", num(*factor)));
+    return result_text(rig_.set_noise_factor(*factor), fmt::format("noise {}", number_text(*factor)));
   }
 
   std::string status() const {
@@ -277,10 +266,10 @@ class Controller {
     return fmt::format(
         "ok sent={} dropped={} late={} seq={} rate_Hz={} measured_Hz={:.1f} roll_deg={:.3f} pitch_deg={:.3f} "
         "table={} homed={} noise={} faults={}",
-        s.sets_sent, s.sets_dropped, s.late_skips, s.next_seq, num(s.rate_Hz), s.measured_rate_Hz,
+        s.sets_sent, s.sets_dropped, s.late_skips, s.next_seq, number_text(s.rate_Hz), s.measured_rate_Hz,
         t.actual.roll_rad * kRadToDeg, t.actual.pitch_rad * kRadToDeg,
         t.estop ? "e-stop" : t.fault != rig::TableFault::kNone ? "fault" : t.moving ? "moving" : "holding",
-        t.homed ? "yes" : "no", num(s.noise_factor), faults.empty() ? "none" : faults);
+        t.homed ? "yes" : "no", number_text(s.noise_factor), faults.empty() ? "none" : faults);
   }
 
   rig::SimulatedRig& rig_;
@@ -340,7 +329,7 @@ void run(const SimArgs& args) {
   if (args.rtu) say(fmt::format("modbus-rtu: {}", rig->rtu_device()));
   say("ready");
   std::fprintf(stderr, "redlab sim: block %s (%d channels), %s Hz, seed %llu%s%s; commands on stdin (help, quit)\n",
-               rig->block().name().c_str(), rig->block().channel_count(), num(args.rate_Hz).c_str(),
+               rig->block().name().c_str(), rig->block().channel_count(), number_text(args.rate_Hz).c_str(),
                static_cast<unsigned long long>(args.seed), args.link.empty() ? "" : ", link ",
                args.link.c_str());
 
@@ -406,8 +395,13 @@ void add_sim_command(CLI::App& app) {
   sub->add_flag("--unit-spread", args->unit_spread,
                 "units as manufactured (own offset, sensitivity, misalignment); default: datasheet typical units");
   sub->add_option("--link", args->link, "make PATH a symlink to the serial pty (kept across restarts)");
-  // Exit codes: app/docs/sim.md.
-  sub->callback([args] { report_errors("sim", [&] { run(*args); }); });
+  // Exit statuses: app/docs/exit-codes.md.
+  sub->callback([args] {
+    run_subcommand("sim", [&] {
+      run(*args);
+      return kExitOk;
+    });
+  });
 }
 
 }  // namespace redlab::app

@@ -1,5 +1,5 @@
 // `redlab study`: argument handling and wiring for the Monte Carlo study. The study itself is
-// redlab::run_study (estimators/), its files and threads are in rig/study_file.hpp, the report
+// redlab::estimators::run_study (estimators/), its files and threads are in rig/study_file.hpp, the report
 // in app/study/report.cpp; the options and outputs are specified in app/docs/study.md.
 #include <chrono>
 #include <cstdio>
@@ -54,7 +54,9 @@ void run(const StudyArgs& args) {
   if (args.runs && *args.runs < 1) throw UsageError(fmt::format("--runs {} must be at least 1", *args.runs));
   if (args.threads < 0) throw UsageError(fmt::format("--threads {} must be 0 (one per core) or more", args.threads));
 
-  StudyDefinition study = rig::resolve_study(args.study);
+  // A study file that is missing or malformed is a usage error (2), like every file named on the
+  // command line; a report that cannot be written is a failure (1).
+  estimators::StudyDefinition study = rig::resolve_study(args.study);
   if (args.runs) study.runs = *args.runs;
   if (args.seed) study.seed = *args.seed;
   const int threads = args.threads > 0 ? args.threads
@@ -64,10 +66,10 @@ void run(const StudyArgs& args) {
               study.sweep.point_count(), study.runs, study.base.samples_per_run, threads);
   std::fflush(stdout);
   const auto t0 = std::chrono::steady_clock::now();
-  const StudyResult result = run_study(study, rig::thread_parallel_for(threads));
+  const estimators::StudyResult result = run_study(study, rig::thread_parallel_for(threads));
   const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
-  std::vector<ClaimVerdict> verdicts;
+  std::vector<estimators::ClaimVerdict> verdicts;
   for (const std::string& id : study.claims) verdicts.push_back(evaluate_claim(id, result));
 
   StudyProvenance prov;
@@ -81,7 +83,7 @@ void run(const StudyArgs& args) {
   std::printf("%lld sample updates in %.2f s (%.3g per second)\n",
               static_cast<long long>(result.sample_updates), elapsed,
               static_cast<double>(result.sample_updates) / elapsed);
-  for (const ClaimVerdict& v : verdicts) {
+  for (const estimators::ClaimVerdict& v : verdicts) {
     std::printf("%-14s %s\n", std::string(to_string(v.verdict)).c_str(), v.id.c_str());
   }
   const auto files = write_study_report(study, result, verdicts, prov, args.out);
@@ -100,7 +102,12 @@ void add_study_command(CLI::App& app) {
   sub->add_option("--runs", args->runs, "runs per sweep point, overriding the study's (e.g. 4 for a quick look)");
   sub->add_option("--seed", args->seed, "seed, overriding the study's");
   sub->add_option("--threads", args->threads, "worker threads (default 0: one per core); the numbers do not depend on it");
-  sub->callback([args] { report_errors("study", [&] { run(*args); }); });
+  sub->callback([args] {
+    run_subcommand("study", [&] {
+      run(*args);
+      return kExitOk;
+    });
+  });
 }
 
 }  // namespace redlab::app

@@ -3,6 +3,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <stdexcept>
@@ -10,19 +11,15 @@
 
 #include <fmt/format.h>
 
+#include "command_errors.hpp"
 #include "commands.hpp"
+#include "redlab/estimators/number_text.hpp"
 #include "redlab/rig/rig_file.hpp"
 #include "redlab/rig/table_controller.hpp"
 #include "run/table_text.hpp"
 
 namespace redlab::app {
 namespace {
-
-/// Exit codes (app/docs/table.md).
-constexpr int kExitRefused = 1;  ///< the table refused or failed the command (limits, state, fault)
-constexpr int kExitUsage = 2;    ///< bad command line or rig file
-constexpr int kExitLink = 3;     ///< no connection, lost link, or no reply in time
-constexpr int kExitWait = 4;     ///< --wait ran out before the table was in position
 
 struct TableArgs {
   TableLinkOptions link;
@@ -35,31 +32,28 @@ struct TableArgs {
   CLI::Option* home_wait_opt{nullptr};
 };
 
-[[noreturn]] void exit_with(int code, const std::string& message) {
-  std::fprintf(stderr, "redlab table: %s\n", message.c_str());
-  throw CLI::RuntimeError(code);
-}
-
-int exit_code_of(rig::TableError e) {
+/// A link that failed is exit 3; a command the table refused or failed (limits, state, fault) is 1.
+ExitCode exit_code_of(rig::TableError e) {
   switch (e) {
     case rig::TableError::kLink:
     case rig::TableError::kTimeout:
     case rig::TableError::kProtocol:
       return kExitLink;
     default:
-      return kExitRefused;
+      return kExitFailure;
   }
 }
 
 void check(const rig::TableResult& r) {
   if (!r.ok()) {
-    exit_with(exit_code_of(r.error), fmt::format("{} ({})", r.message, rig::to_string(r.error)));
+    throw CommandError(exit_code_of(r.error), fmt::format("{} ({})", r.message, rig::to_string(r.error)));
   }
 }
 
 std::chrono::milliseconds wait_duration(double seconds, const char* option) {
   if (!std::isfinite(seconds) || seconds <= 0.0 || seconds > 3600.0) {
-    exit_with(kExitUsage, fmt::format("{} {} is out of range; give seconds in (0, 3600]", option, seconds));
+    throw UsageError(fmt::format("{} {} is out of range; give seconds in (0, 3600]", option,
+                                 estimators::number_text(seconds)));
   }
   return std::chrono::milliseconds(static_cast<long long>(std::ceil(seconds * 1000.0)));
 }
@@ -77,7 +71,7 @@ Connected connect(const TableArgs& args) {
   try {
     config = args.link.resolve(c.rig);
   } catch (const std::exception& e) {
-    exit_with(kExitUsage, e.what());
+    throw UsageError(e.what());  // a bad link option or rig file
   }
   c.endpoint = rig::describe(config.link);
   c.controller = std::make_unique<rig::TableController>(config);
@@ -117,7 +111,7 @@ void run_status(const TableArgs& args) {
 void wait_and_report(rig::TableController& controller, std::chrono::milliseconds wait, const char* what) {
   const rig::TableResult r = controller.wait_in_position(wait);
   if (r.error == rig::TableError::kTimeout) {
-    exit_with(kExitWait, fmt::format("{}: {}", what, r.message));
+    throw CommandError(kExitNotInPosition, fmt::format("{}: {}", what, r.message));
   }
   check(r);
   rig::TableStatus s;
@@ -127,7 +121,7 @@ void wait_and_report(rig::TableController& controller, std::chrono::milliseconds
 
 void run_move(const TableArgs& args) {
   if (!std::isfinite(args.roll_deg) || !std::isfinite(args.pitch_deg)) {
-    exit_with(kExitUsage, "ROLL and PITCH must be finite numbers of degrees");
+    throw UsageError("ROLL and PITCH must be finite numbers of degrees");
   }
   std::optional<std::chrono::milliseconds> wait;
   if (args.wait_opt->count() > 0) {
@@ -160,6 +154,14 @@ void run_home(const TableArgs& args) {
   }
 }
 
+/// Runs one `redlab table` action through the app's error path (app/docs/exit-codes.md).
+void as_table_command(const std::function<void()>& action) {
+  run_subcommand("table", [&] {
+    action();
+    return kExitOk;
+  });
+}
+
 template <typename Fn>
 void run_simple(const TableArgs& args, Fn fn, const char* done) {
   Connected c = connect(args);
@@ -178,7 +180,7 @@ void add_table_command(CLI::App& app) {
   args->link.add_to(*cmd);
 
   cmd->add_subcommand("status", "Print the table's state, angles, faults and limits")->callback([args] {
-    run_status(*args);
+    as_table_command([&] { run_status(*args); });
   });
 
   CLI::App* move = cmd->add_subcommand("move", "Move to ROLL PITCH (degrees)");
@@ -186,20 +188,21 @@ void add_table_command(CLI::App& app) {
   move->add_option("PITCH", args->pitch_deg, "pitch target (°)")->required();
   args->speed_opt = move->add_option("--speed", args->speed_deg_s, "speed of each axis (°/s); default 10");
   args->wait_opt = move->add_option("--wait", args->wait_s, "wait up to SECONDS until in position");
-  move->callback([args] { run_move(*args); });
+  move->callback([args] { as_table_command([&] { run_move(*args); }); });
 
   CLI::App* home = cmd->add_subcommand("home", "Start a homing run");
   args->home_wait_opt = home->add_option("--wait", args->wait_s, "wait up to SECONDS until homed");
-  home->callback([args] { run_home(*args); });
+  home->callback([args] { as_table_command([&] { run_home(*args); }); });
 
   cmd->add_subcommand("stop", "Cancel a move or homing run; the table holds where it is")->callback([args] {
-    run_simple(*args, [](rig::TableController& c) { return c.stop(); }, "stopped");
+    as_table_command([&] { run_simple(*args, [](rig::TableController& c) { return c.stop(); }, "stopped"); });
   });
   cmd->add_subcommand("estop", "Latch the emergency stop (moves refused until reset)")->callback([args] {
-    run_simple(*args, [](rig::TableController& c) { return c.emergency_stop(); }, "emergency stop latched");
+    as_table_command(
+        [&] { run_simple(*args, [](rig::TableController& c) { return c.emergency_stop(); }, "emergency stop latched"); });
   });
   cmd->add_subcommand("reset", "Clear the emergency stop and latched faults")->callback([args] {
-    run_simple(*args, [](rig::TableController& c) { return c.reset_faults(); }, "faults reset");
+    as_table_command([&] { run_simple(*args, [](rig::TableController& c) { return c.reset_faults(); }, "faults reset"); });
   });
 }
 

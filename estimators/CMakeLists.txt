@@ -4,6 +4,7 @@ add_library(redlab_estimators
   src/block.cpp
   src/presets.cpp
   src/random.cpp
+  src/number_text.cpp
   # -- stats and fault detection --
   src/parity.cpp
   src/fdi.cpp

@@ -1,37 +1,33 @@
-# redlab::rig — the physical bench: configuration files, sensor and table models, the simulated rig.
-add_library(redlab_rig
-  src/block_file.cpp
-  # -- sensor models --
-  src/adc.cpp
-  src/sensor_faults.cpp
-  src/accel_channel.cpp
-  src/adxl203.cpp
-  src/kx67.cpp
-  src/sensor_board_model.cpp
-  # -- tilt table --
-  src/table_kinematics.cpp
-  src/table_model.cpp
-  src/table_registers.cpp
-  src/table_server.cpp
-  src/table_controller.cpp
-)
-add_library(redlab::rig ALIAS redlab_rig)
-target_include_directories(redlab_rig PUBLIC
-  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
-target_link_libraries(redlab_rig PUBLIC redlab::estimators redlab::daq PRIVATE tomlplusplus::tomlplusplus)
-# -- rig link libraries --
-target_link_libraries(redlab_rig PRIVATE PkgConfig::MODBUS Threads::Threads)
-redlab_set_warnings(redlab_rig)
-# -- run: rig file --
-target_sources(redlab_rig PRIVATE src/rig_file.cpp)
-# -- sim: simulated rig --
-target_sources(redlab_rig PRIVATE src/sim_rig.cpp)
-target_link_libraries(redlab_rig PRIVATE util)  # openpty()
-# -- pipe: sample sources and live pipeline --
-target_sources(redlab_rig PRIVATE src/sample_source.cpp src/live_pipeline.cpp)
-# live_pipeline.hpp holds std::thread members: users of the header need the thread library.
-target_link_libraries(redlab_rig PUBLIC Threads::Threads)
-# -- study: study files, built-in studies, thread pool --
+# rig/ — the physical bench, in three parts, each its own target (their READMEs say what each may
+# use):
+#   redlab::rig_sim      sensor and table models, the table's Modbus server, the simulated rig
+#   redlab::rig_config   block, rig and study files (they name sensor models and table limits)
+#   redlab::rig_runtime  components, the live pipeline, the table link, the Session
+# redlab::rig is all three, for front ends and tests.
+
+# ---- sim: models and the simulated rig
+add_library(redlab_rig_sim
+  sim/src/adc.cpp
+  sim/src/sensor_faults.cpp
+  sim/src/accel_channel.cpp
+  sim/src/adxl203.cpp
+  sim/src/kx67.cpp
+  sim/src/sensor_board_model.cpp
+  sim/src/sim_calibration.cpp
+  sim/src/table_kinematics.cpp
+  sim/src/table_model.cpp
+  sim/src/table_registers.cpp
+  sim/src/table_server.cpp
+  sim/src/sim_rig.cpp)
+add_library(redlab::rig_sim ALIAS redlab_rig_sim)
+target_include_directories(redlab_rig_sim PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/sim/include>)
+# sim_rig.hpp holds the board's and table's codec types; its threads need the thread library.
+target_link_libraries(redlab_rig_sim PUBLIC redlab::estimators redlab::daq Threads::Threads
+  PRIVATE PkgConfig::MODBUS util)  # util: openpty()
+redlab_set_warnings(redlab_rig_sim)
+
+# ---- config: the files a user writes
 # The built-in studies are the TOML files under studies/, compiled in so that `redlab study`
 # finds them wherever the binary is.
 set(redlab_builtin_studies ml-vs-ls kalman-d kalman-lag nn-bias r-norm)
@@ -42,5 +38,44 @@ foreach(study IN LISTS redlab_builtin_studies)
   string(APPEND redlab_study_entries "    {\"${study}\", R\"redlab_study(${study_text})redlab_study\"},\n")
   set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${study_file})
 endforeach()
-configure_file(src/builtin_studies.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/builtin_studies.cpp @ONLY)
-target_sources(redlab_rig PRIVATE src/study_file.cpp ${CMAKE_CURRENT_BINARY_DIR}/builtin_studies.cpp)
+configure_file(config/src/builtin_studies.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/builtin_studies.cpp @ONLY)
+add_library(redlab_rig_config
+  config/src/block_file.cpp
+  config/src/rig_file.cpp
+  config/src/study_file.cpp
+  ${CMAKE_CURRENT_BINARY_DIR}/builtin_studies.cpp)
+add_library(redlab::rig_config ALIAS redlab_rig_config)
+target_include_directories(redlab_rig_config PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/config/include>
+)
+target_link_libraries(redlab_rig_config PUBLIC redlab::rig_sim redlab::estimators redlab::daq Threads::Threads
+  PRIVATE tomlplusplus::tomlplusplus)
+redlab_set_warnings(redlab_rig_config)
+
+# ---- runtime: what runs the bench
+add_library(redlab_rig_runtime
+  runtime/src/component.cpp
+  runtime/src/sample_source.cpp
+  runtime/src/live_pipeline.cpp
+  runtime/src/table_controller.cpp
+  runtime/src/table_text.cpp
+  runtime/src/table_link.cpp
+  runtime/src/sensor_link.cpp
+  runtime/src/sim_child.cpp
+  runtime/src/sim_component.cpp
+  runtime/src/run_stats.cpp
+  runtime/src/session_command.cpp
+  runtime/src/session.cpp
+  runtime/src/session_setup.cpp)
+add_library(redlab::rig_runtime ALIAS redlab_rig_runtime)
+target_include_directories(redlab_rig_runtime PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/runtime/include>)
+# Its headers hold std::thread members: users need the thread library.
+target_link_libraries(redlab_rig_runtime PUBLIC redlab::rig_config redlab::rig_sim redlab::daq redlab::estimators
+  Threads::Threads PRIVATE PkgConfig::MODBUS fmt::fmt)
+redlab_set_warnings(redlab_rig_runtime)
+
+# ---- all of rig/
+add_library(redlab_rig INTERFACE)
+add_library(redlab::rig ALIAS redlab_rig)
+target_link_libraries(redlab_rig INTERFACE redlab::rig_runtime redlab::rig_config redlab::rig_sim)

@@ -17,6 +17,11 @@ add_library(redlab_test_alloc STATIC support/alloc_counter.cpp)
 target_include_directories(redlab_test_alloc PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/support>)
 redlab_set_warnings(redlab_test_alloc)
 
+# Every relative link in the tracked Markdown files resolves (scripts/check-links).
+add_test(NAME check_links COMMAND ${PROJECT_SOURCE_DIR}/scripts/check-links
+  WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+set_tests_properties(check_links PROPERTIES LABELS unit)
+
 add_subdirectory(estimators)
 add_subdirectory(daq)
 add_subdirectory(rig)

@@ -15,15 +15,15 @@ constexpr const char* kGreen = "\x1b[32m";
 constexpr const char* kYellow = "\x1b[33m";
 constexpr const char* kReset = "\x1b[0m";
 
-const char* fdi_colour(FdiState s) {
+const char* fdi_colour(estimators::FdiState s) {
   switch (s) {
-    case FdiState::kMonitoring:
+    case estimators::FdiState::kMonitoring:
       return kGreen;
-    case FdiState::kAlarm:
-    case FdiState::kConfirmed:
+    case estimators::FdiState::kAlarm:
+    case estimators::FdiState::kConfirmed:
       return kYellow;
-    case FdiState::kIsolated:
-    case FdiState::kBlind:
+    case estimators::FdiState::kIsolated:
+    case estimators::FdiState::kBlind:
       return kRed;
   }
   return kReset;
@@ -31,7 +31,7 @@ const char* fdi_colour(FdiState s) {
 
 }  // namespace
 
-std::string mask_text(ChannelMask mask, const Block& block) {
+std::string mask_text(estimators::ChannelMask mask, const estimators::Block& block) {
   std::string out;
   for (int s = 0; s < block.sensor_count(); ++s) {
     if (s > 0) {
@@ -47,7 +47,12 @@ std::string mask_text(ChannelMask mask, const Block& block) {
 std::string render_dashboard(const DashboardData& d) {
   std::vector<std::string> lines;
   const auto add = [&](std::string s) { lines.push_back(std::move(s)); };
-  const Block& block = *d.block;
+  const estimators::Block& block = *d.block;
+  const rig::SessionSnapshot& ss = *d.session;
+  const bool have_snapshot = ss.have_sample;
+  const rig::PipelineSnapshot& snapshot = ss.sample;
+  const bool truth_valid = ss.truth.known && ss.truth.at_rest;
+  const Vec3& truth_f_inB = ss.truth.f_inB;
 
   add(fmt::format("{}RedLab live{}  {}  block {} ({} channels, {} sensors)  {:.0f} Hz  t = {:.1f} s", kBold, kReset,
                   d.source, block.name(), block.channel_count(), block.sensor_count(), d.rate_Hz, d.t_s));
@@ -56,12 +61,12 @@ std::string render_dashboard(const DashboardData& d) {
 
   add(fmt::format("{}{:<15} {:>10} {:>10} {:>10}   {:>12}  {}{}", kBold, "estimator", "f_x m/s²", "f_y m/s²",
                   "f_z m/s²", "|error| m/s²", "status", kReset));
-  if (d.have_snapshot) {
-    for (const BankEstimate& e : d.snapshot.bank.estimators) {
+  if (have_snapshot) {
+    for (const estimators::BankEstimate& e : snapshot.bank.estimators) {
       const Vec3& f = e.estimate.f_inB;
       std::string err = "-";
-      if (d.truth_valid && e.status == Status::kOk) {
-        err = fmt::format("{:.4f}", (f - d.truth_f_inB).norm());
+      if (truth_valid && e.status == estimators::Status::kOk) {
+        err = fmt::format("{:.4f}", (f - truth_f_inB).norm());
       }
       add(fmt::format("{:<15} {:>10.4f} {:>10.4f} {:>10.4f}   {:>12}  {}", e.name, f.x(), f.y(), f.z(), err,
                       to_string(e.status)));
@@ -69,16 +74,16 @@ std::string render_dashboard(const DashboardData& d) {
   } else {
     add("  (waiting for the first sample set)");
   }
-  if (d.truth_valid) {
+  if (truth_valid) {
     add(fmt::format("{:<15} {:>10.4f} {:>10.4f} {:>10.4f}   {:>12}  from the table's angles", "truth",
-                    d.truth_f_inB.x(), d.truth_f_inB.y(), d.truth_f_inB.z(), ""));
+                    truth_f_inB.x(), truth_f_inB.y(), truth_f_inB.z(), ""));
   } else {
     add(fmt::format("{:<15} {}", "truth", "unknown while the table moves or is not homed (errors not counted)"));
   }
   add("");
 
-  if (d.have_snapshot) {
-    const FdiResult& r = d.snapshot.bank.fdi;
+  if (have_snapshot) {
+    const estimators::FdiResult& r = snapshot.bank.fdi;
     add(fmt::format("{}FDI{} {}{}{}  mode {}  parity |p|² {:8.2f}  threshold {:.2f} (d = {})  CUSUM {:.2f} / {:.2f}",
                     kBold, kReset, fdi_colour(r.state), to_string(r.state), kReset, to_string(r.mode), r.statistic,
                     r.threshold, r.mask.count() - 3, r.cusum, r.cusum_threshold));
@@ -100,23 +105,22 @@ std::string render_dashboard(const DashboardData& d) {
     add(fmt::format("    mask {} ({}/{})  excluded: {}  candidate: {}", mask_text(r.mask, block), r.mask.count(),
                     block.channel_count(), excluded.empty() ? "none" : excluded, candidate));
   }
-  if (d.stats != nullptr) {
+  if (ss.have_stats) {
     std::string events;
-    const int n = d.stats->event_count();
-    for (int i = n > 4 ? n - 4 : 0; i < n; ++i) {
-      const FdiEvent& e = d.stats->event(i);
-      events += fmt::format("  {:.2f} s {}", e.t_s, to_string(e.kind));
-      if (e.sensor >= 0) {
-        events += " " + block.sensor(e.sensor).name;
+    for (const rig::SessionEvent& ev : d.fdi_events) {
+      if (!ev.fdi) continue;
+      events += fmt::format("  {:.2f} s {}", ev.t_s, to_string(ev.fdi->kind));
+      if (ev.fdi->sensor >= 0) {
+        events += " " + block.sensor(ev.fdi->sensor).name;
       }
     }
-    add(fmt::format("    alarms {} (cleared {})  events:{}", d.stats->alarms, d.stats->alarms_cleared,
+    add(fmt::format("    alarms {} (cleared {})  events:{}", ss.stats.alarms, ss.stats.alarms_cleared,
                     events.empty() ? " none" : events));
   }
   add("");
 
-  if (d.have_snapshot) {
-    const rig::LinkStats& l = d.snapshot.link;
+  if (have_snapshot) {
+    const rig::LinkStats& l = snapshot.link;
     add(fmt::format("{}link{}  frames {}  crc errors {}  malformed {}  resyncs {}  gaps {} (missed {})", kBold, kReset,
                     l.frames, l.crc_errors, l.malformed, l.resyncs, l.sequence_gaps, l.sets_missed));
     add(fmt::format("      queue overflows {}  CAN drops {}  incomplete {}  disconnects {}  lost {}{}{}",
@@ -124,7 +128,7 @@ std::string render_dashboard(const DashboardData& d) {
                     l.sets_lost() > 0 ? kRed : "", l.sets_lost(), kReset));
   }
   {
-    const TableView& t = d.table;
+    const rig::TableView& t = ss.table;
     if (t.have_status) {
       const rig::TableStatus& s = t.status;
       add(fmt::format("{}table{} {}  {}  actual {}  target {}  fault {}  e-stop {}", kBold, kReset, t.endpoint,
@@ -138,10 +142,15 @@ std::string render_dashboard(const DashboardData& d) {
     }
   }
   add("");
-  add(fmt::format("sensor [{}] {}   f: inject {}   c: clear its faults", d.selected_sensor + 1,
-                  block.sensor(d.selected_sensor).name, d.next_fault));
+  for (const rig::ComponentView& c : ss.components) {
+    if (c.state == rig::ComponentState::kError) {
+      add(fmt::format("{}{}: {}{}", kRed, c.name, c.error, kReset));
+    }
+  }
+  add(fmt::format("sensor [{}] {}   f: inject {}   c: clear its faults   a: re-admit excluded sensors",
+                  d.selected_sensor + 1, block.sensor(d.selected_sensor).name, d.next_fault));
   add(fmt::format("{}keys: ←/→ roll −/+5°  ↑/↓ pitch +/−5°  h home  s stop  e e-stop  r reset  1-9 sensor  f fault  c "
-                  "clear  q quit{}",
+                  "clear  a re-admit  q quit{}",
                   kDim, kReset));
   for (const std::string& m : d.messages) {
     add("  " + m);

@@ -6,29 +6,6 @@
 
 namespace redlab::app {
 
-const char* table_state_word(const rig::TableStatus& s) noexcept {
-  if (s.estop) {
-    return "e-stop";
-  }
-  if (s.fault != rig::TableFault::kNone) {
-    return "fault";
-  }
-  if (s.homing) {
-    return "homing";
-  }
-  if (!s.homed) {
-    return "not-homed";
-  }
-  if (s.moving) {
-    return "moving";
-  }
-  return s.in_position ? "in-position" : "holding";
-}
-
-std::string angles_text(const rig::TableAngles& a) {
-  return fmt::format("roll {:.3f}° pitch {:.3f}°", a.roll_rad * kRadToDeg, a.pitch_rad * kRadToDeg);
-}
-
 void TableLinkOptions::add_to(CLI::App& cmd) {
   host_opt = cmd.add_option("--host", host, "Modbus TCP address of the table (numeric)")->capture_default_str();
   port_opt = cmd.add_option("--port", port, "Modbus TCP port")->capture_default_str()->check(CLI::Range(1, 65535));

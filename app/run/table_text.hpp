@@ -1,6 +1,5 @@
 #pragma once
-// Text of the tilt table's state for `redlab table` and `redlab run` (app/docs/table.md,
-// app/docs/run.md), and the connection options both commands share.
+// The tilt-table connection options `redlab table` and `redlab run` share (app/docs/table.md).
 
 #include <optional>
 #include <string>
@@ -10,15 +9,9 @@
 #include "redlab/rig/rig_file.hpp"
 #include "redlab/rig/table_controller.hpp"
 #include "redlab/rig/table_model.hpp"
+#include "redlab/rig/table_text.hpp"
 
 namespace redlab::app {
-
-/// One word for the table's state, most serious first: "e-stop", "fault", "not-homed", "homing",
-/// "moving", "in-position", "holding".
-const char* table_state_word(const rig::TableStatus& status) noexcept;
-
-/// "roll 10.000° pitch -5.000°".
-std::string angles_text(const rig::TableAngles& angles);
 
 /// The table connection options: --host/--port/--unit, --rtu DEVICE [--baud], or --rig FILE.
 struct TableLinkOptions {

@@ -24,7 +24,7 @@ namespace {
 namespace fs = std::filesystem;
 
 /// Display names of the estimators, in bank order.
-const std::array<const char*, kBankEstimatorCount> kDisplay{
+const std::array<const char*, estimators::kBankEstimatorCount> kDisplay{
     "no redundancy (4)", "least squares (5)", "max likelihood (6)",
     "Bayesian (7)",      "Kalman (8)-(9)",    "neural net"};
 
@@ -80,24 +80,24 @@ void write_file(const fs::path& path, const std::string& text) {
   }
 }
 
-bool numeric_sweep(SweepParameter p) {
-  return p != SweepParameter::kNone && p != SweepParameter::kBlock &&
-         p != SweepParameter::kFailedSensors;
+bool numeric_sweep(estimators::SweepParameter p) {
+  return p != estimators::SweepParameter::kNone && p != estimators::SweepParameter::kBlock &&
+         p != estimators::SweepParameter::kFailedSensors;
 }
 
 /// A log x axis when the sweep's values are positive and span more than a decade.
-bool log_x(const StudyResult& r) {
+bool log_x(const estimators::StudyResult& r) {
   if (!numeric_sweep(r.parameter) || r.points.size() < 2) return false;
   double lo = r.points.front().x;
   double hi = lo;
-  for (const StudyPoint& p : r.points) {
+  for (const estimators::StudyPoint& p : r.points) {
     lo = std::min(lo, p.x);
     hi = std::max(hi, p.x);
   }
   return lo > 0.0 && hi / lo > 10.0;
 }
 
-std::string x_label(const StudyResult& r) {
+std::string x_label(const estimators::StudyResult& r) {
   std::string label(axis_label(r.parameter));
   if (!numeric_sweep(r.parameter)) {
     label += " (";
@@ -109,19 +109,19 @@ std::string x_label(const StudyResult& r) {
   return label;
 }
 
-double plot_x(const StudyResult& r, std::size_t j) {
+double plot_x(const estimators::StudyResult& r, std::size_t j) {
   return numeric_sweep(r.parameter) ? r.points[j].x : static_cast<double>(j + 1);
 }
 
-gui::LinePlot per_estimator(const StudyResult& r, std::string title, std::string y_label,
-                            bool log_y, const std::function<double(const EstimatorStats&)>& y) {
+gui::LinePlot per_estimator(const estimators::StudyResult& r, std::string title, std::string y_label,
+                            bool log_y, const std::function<double(const estimators::EstimatorStats&)>& y) {
   gui::LinePlot plot;
   plot.title = std::move(title);
   plot.x_label = x_label(r);
   plot.y_label = std::move(y_label);
   plot.log_x = log_x(r);
   plot.log_y = log_y;
-  for (std::size_t e = 0; e < kBankEstimatorCount; ++e) {
+  for (std::size_t e = 0; e < estimators::kBankEstimatorCount; ++e) {
     gui::PlotSeries s;
     s.label = kDisplay[e];
     for (std::size_t j = 0; j < r.points.size(); ++j) {
@@ -133,8 +133,8 @@ gui::LinePlot per_estimator(const StudyResult& r, std::string title, std::string
   return plot;
 }
 
-std::string setup_section(const StudyDefinition& d, const StudyProvenance& prov) {
-  const StudyCase& c = d.base;
+std::string setup_section(const estimators::StudyDefinition& d, const StudyProvenance& prov) {
+  const estimators::StudyCase& c = d.base;
   std::string md = "## Setup\n\n";
   md += "| | |\n|---|---|\n";
   md += "| definition | " + prov.source + " |\n";
@@ -148,28 +148,28 @@ std::string setup_section(const StudyDefinition& d, const StudyProvenance& prov)
   md += fmt::format("| sampling | {} Hz, {} samples a run, the first {} not counted |\n", c.rate_hz,
                     c.samples_per_run, c.warmup_samples);
   md += fmt::format("| runs | {} per point, seed {} |\n", d.runs, d.seed);
-  const ChannelNoiseSpec& n = c.noise_spec;
+  const estimators::ChannelNoiseSpec& n = c.noise_spec;
   if (n.R_m2ps4) {
     md += "| channel noise | explicit R |\n";
   } else {
     md += fmt::format("| channel noise | σ = {} m/s² (geometric mean), diagonal spread {}, correlation {}{}, {} |\n",
                       n.sigma_mps2, n.diag_spread, n.correlation,
                       n.r_norm_m2ps4 ? fmt::format(", scaled to ‖R‖ = {} (m/s²)²", *n.r_norm_m2ps4) : "",
-                      c.noise == NoiseDistribution::kNormal ? "normal" : "uniform");
+                      c.noise == estimators::NoiseDistribution::kNormal ? "normal" : "uniform");
   }
   md += fmt::format("| process noise of the truth | ‖D‖ = {} (m/s²)² per step |\n", c.D.norm());
   md += "| Kalman filter's D | " +
         (c.kalman_D ? fmt::format("{} (m/s²)² per step", c.kalman_D->norm())
                     : std::string("the truth's D (at least 1e-8 (m/s²)² per step)")) +
         (c.kalman_closure ? ", input closure (9) on" : "") + " |\n";
-  const SensorErrors& e = c.sensor_errors;
+  const estimators::SensorErrors& e = c.sensor_errors;
   if (e.scale_rms > 0 || e.misalignment_rms_rad > 0 || e.bias_rms_mps2 > 0) {
     md += fmt::format("| unit's sensor errors | scale {} rms, misalignment {}° rms, bias {} m/s² rms |\n",
                       e.scale_rms, e.misalignment_rms_rad * kRadToDeg, e.bias_rms_mps2);
   }
   std::string truth = fmt::format("constant ({}, {}, {}) m/s²", c.input.constant_inB.x(),
                                   c.input.constant_inB.y(), c.input.constant_inB.z());
-  for (const HarmonicInput& h : c.input.harmonics) {
+  for (const estimators::HarmonicInput& h : c.input.harmonics) {
     truth += fmt::format("; {} m/s² sinusoid on {} at {} Hz", h.amplitude_mps2, "xyz"[h.axis],
                          h.frequency_hz);
   }
@@ -188,45 +188,45 @@ std::string setup_section(const StudyDefinition& d, const StudyProvenance& prov)
 }
 
 /// A Markdown table under `heading`: one row per point, one column per estimator, `cell` each.
-std::string estimator_table(const StudyResult& r, const std::string& heading,
-                            const std::function<std::string(const EstimatorStats&)>& cell) {
+std::string estimator_table(const estimators::StudyResult& r, const std::string& heading,
+                            const std::function<std::string(const estimators::EstimatorStats&)>& cell) {
   std::string md = "### " + heading + "\n\n| " + std::string(axis_label(r.parameter)) + " |";
   for (const char* name : kDisplay) md += std::string(" ") + name + " |";
   md += "\n|---|";
-  for (std::size_t e = 0; e < kBankEstimatorCount; ++e) md += "---|";
+  for (std::size_t e = 0; e < estimators::kBankEstimatorCount; ++e) md += "---|";
   md += "\n";
-  for (const StudyPoint& p : r.points) {
+  for (const estimators::StudyPoint& p : r.points) {
     md += "| " + p.label + " |";
-    for (const EstimatorStats& s : p.estimators) md += " " + cell(s) + " |";
+    for (const estimators::EstimatorStats& s : p.estimators) md += " " + cell(s) + " |";
     md += "\n";
   }
   return md + "\n";
 }
 
-std::string results_table(const StudyResult& r) {
+std::string results_table(const estimators::StudyResult& r) {
   std::string md = estimator_table(
       r, "Mean error variance ((m/s²)², mean over the three axes) and ratio to LS",
-      [](const EstimatorStats& s) {
+      [](const estimators::EstimatorStats& s) {
         return sci(s.mean_variance_m2ps4) + " (" + fmt::format("{:.3f}", s.variance_ratio_to_ls) + ")";
       });
   md += estimator_table(r, "Systematic error (m/s²): the part of the error every run repeats",
-                        [](const EstimatorStats& s) { return sci(s.systematic_rms_mps2); });
+                        [](const estimators::EstimatorStats& s) { return sci(s.systematic_rms_mps2); });
   md += "(A model error along a table profile, or a lag behind a deterministic input; the "
         "noise's share, variance/runs, is taken off, so 0 means none beyond noise.)\n\n";
-  md += estimator_table(r, "Bias norm ‖mean error‖ (m/s²)", [](const EstimatorStats& s) {
+  md += estimator_table(r, "Bias norm ‖mean error‖ (m/s²)", [](const estimators::EstimatorStats& s) {
     double se = 0.0;
-    for (const AxisStats& a : s.axis) se = std::max(se, a.bias_se_mps2);
+    for (const estimators::AxisStats& a : s.axis) se = std::max(se, a.bias_se_mps2);
     return sci(s.bias_norm_mps2) + " ± " + sci(se);
   });
   return md + "(± the largest per-axis standard error, from the spread of the run means.)\n\n";
 }
 
-std::string csv_summary(const StudyResult& r) {
+std::string csv_summary(const estimators::StudyResult& r) {
   std::string out = "point,x,label,estimator,mean_variance_m2ps4,variance_ratio_to_ls,variance_ratio_se,"
                     "bias_norm_mps2,bias_ratio_to_ls,systematic_rms_mps2,samples,invalid_samples\n";
   for (std::size_t j = 0; j < r.points.size(); ++j) {
-    const StudyPoint& p = r.points[j];
-    for (const EstimatorStats& s : p.estimators) {
+    const estimators::StudyPoint& p = r.points[j];
+    for (const estimators::EstimatorStats& s : p.estimators) {
       out += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label), s.name,
                          csv(s.mean_variance_m2ps4), csv(s.variance_ratio_to_ls), csv(s.variance_ratio_se),
                          csv(s.bias_norm_mps2), csv(s.bias_ratio_to_ls), csv(s.systematic_rms_mps2), s.samples,
@@ -236,14 +236,14 @@ std::string csv_summary(const StudyResult& r) {
   return out;
 }
 
-std::string csv_axes(const StudyResult& r) {
+std::string csv_axes(const estimators::StudyResult& r) {
   std::string out = "point,x,label,estimator,axis,bias_mps2,bias_se_mps2,variance_m2ps4,variance_se_m2ps4,"
                     "systematic_rms_mps2,rms_mps2\n";
   for (std::size_t j = 0; j < r.points.size(); ++j) {
-    const StudyPoint& p = r.points[j];
-    for (const EstimatorStats& s : p.estimators) {
+    const estimators::StudyPoint& p = r.points[j];
+    for (const estimators::EstimatorStats& s : p.estimators) {
       for (std::size_t a = 0; a < 3; ++a) {
-        const AxisStats& x = s.axis[a];
+        const estimators::AxisStats& x = s.axis[a];
         out += fmt::format("{},{},{},{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label), s.name, "xyz"[a],
                            csv(x.bias_mps2), csv(x.bias_se_mps2), csv(x.variance_m2ps4),
                            csv(x.variance_se_m2ps4), csv(x.systematic_rms_mps2), csv(x.rms_mps2));
@@ -253,12 +253,12 @@ std::string csv_axes(const StudyResult& r) {
   return out;
 }
 
-std::string csv_harmonics(const StudyResult& r) {
+std::string csv_harmonics(const estimators::StudyResult& r) {
   std::string out = "point,x,label,estimator,axis,frequency_hz,gain,lag_s\n";
   for (std::size_t j = 0; j < r.points.size(); ++j) {
-    const StudyPoint& p = r.points[j];
-    for (const EstimatorStats& s : p.estimators) {
-      for (const HarmonicResponse& h : s.harmonics) {
+    const estimators::StudyPoint& p = r.points[j];
+    for (const estimators::EstimatorStats& s : p.estimators) {
+      for (const estimators::HarmonicResponse& h : s.harmonics) {
         out += fmt::format("{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label), s.name, "xyz"[h.axis],
                            csv(h.frequency_hz), csv(h.gain), csv(h.lag_s));
       }
@@ -267,12 +267,12 @@ std::string csv_harmonics(const StudyResult& r) {
   return out;
 }
 
-std::string csv_fdi(const StudyResult& r) {
+std::string csv_fdi(const estimators::StudyResult& r) {
   std::string out = "point,x,label,samples,alarms,false_alarms,false_alarm_rate,runs_with_isolation,"
                     "correct_isolations,false_isolations,mean_isolation_delay_s\n";
   for (std::size_t j = 0; j < r.points.size(); ++j) {
-    const StudyPoint& p = r.points[j];
-    const FdiStats& f = p.fdi;
+    const estimators::StudyPoint& p = r.points[j];
+    const estimators::FdiStats& f = p.fdi;
     out += fmt::format("{},{},{},{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label), f.samples, f.alarms,
                        f.false_alarms, csv(f.false_alarm_rate), f.runs_with_isolation, f.correct_isolations,
                        f.false_isolations, csv(f.mean_isolation_delay_s));
@@ -280,14 +280,14 @@ std::string csv_fdi(const StudyResult& r) {
   return out;
 }
 
-std::string verdict_section(const std::vector<ClaimVerdict>& verdicts) {
+std::string verdict_section(const std::vector<estimators::ClaimVerdict>& verdicts) {
   std::string md = "## Where the method was right\n\n";
   if (verdicts.empty()) {
     return md + "This study does not test any of the brief's conclusions.\n\n";
   }
   md += "Each conclusion of the brief this study bears on, the test decided before the study was "
         "run, and what the numbers say. A conclusion that does not hold is reported as such.\n\n";
-  for (const ClaimVerdict& v : verdicts) {
+  for (const estimators::ClaimVerdict& v : verdicts) {
     md += "- **" + std::string(to_string(v.verdict)) + "**: " + v.claim + "\n";
     md += "  - test: " + v.test + "\n";
     md += "  - numbers: " + v.evidence + "\n";
@@ -297,8 +297,8 @@ std::string verdict_section(const std::vector<ClaimVerdict>& verdicts) {
 
 }  // namespace
 
-std::vector<fs::path> write_study_report(const StudyDefinition& study, const StudyResult& result,
-                                         const std::vector<ClaimVerdict>& verdicts,
+std::vector<fs::path> write_study_report(const estimators::StudyDefinition& study, const estimators::StudyResult& result,
+                                         const std::vector<estimators::ClaimVerdict>& verdicts,
                                          const StudyProvenance& prov, const fs::path& dir) {
   std::error_code ec;
   fs::create_directories(dir, ec);
@@ -332,25 +332,25 @@ std::vector<fs::path> write_study_report(const StudyDefinition& study, const Stu
   std::vector<Figure> figures;
   figures.push_back({"variance.png",
                      per_estimator(result, "Error variance: " + study.title, "mean error variance ((m/s²)²)", true,
-                                   [](const EstimatorStats& s) { return s.mean_variance_m2ps4; }),
+                                   [](const estimators::EstimatorStats& s) { return s.mean_variance_m2ps4; }),
                      "Mean error variance of each estimator (log scale)."});
   figures.push_back({"variance-ratio.png",
                      per_estimator(result, "Error variance relative to least squares", "variance / LS variance (1)",
-                                   false, [](const EstimatorStats& s) { return s.variance_ratio_to_ls; }),
+                                   false, [](const estimators::EstimatorStats& s) { return s.variance_ratio_to_ls; }),
                      "Each estimator's variance divided by least squares' at the same point (1 = as good as LS)."});
   figures.push_back({"systematic.png",
                      per_estimator(result, "Systematic error: what every run repeats", "systematic error (m/s²)",
-                                   true, [](const EstimatorStats& s) { return s.systematic_rms_mps2; }),
+                                   true, [](const estimators::EstimatorStats& s) { return s.systematic_rms_mps2; }),
                      "The error every run repeats (log scale): a unit's model error, a lag behind a "
                      "deterministic input. Estimators with none beyond noise have no point here."});
   if (has_harmonics) {
     figures.push_back({"gain.png",
                        per_estimator(result, "Gain at the input frequency", "estimate amplitude / input amplitude (1)",
-                                     false, [](const EstimatorStats& s) { return s.harmonics.front().gain; }),
+                                     false, [](const estimators::EstimatorStats& s) { return s.harmonics.front().gain; }),
                        "Amplitude of each estimator's response to the harmonic input, over the input's amplitude."});
     figures.push_back({"lag.png",
                        per_estimator(result, "Lag behind the input", "lag (ms)", false,
-                                     [](const EstimatorStats& s) { return s.harmonics.front().lag_s * 1e3; }),
+                                     [](const estimators::EstimatorStats& s) { return s.harmonics.front().lag_s * 1e3; }),
                        "Delay of each estimator's response to the harmonic input (phase delay / ω)."});
   }
   std::string plot_failure;
@@ -374,13 +374,13 @@ std::vector<fs::path> write_study_report(const StudyDefinition& study, const Stu
                     result.sample_updates, result.points.size(), result.runs, prov.elapsed_s, prov.threads);
   md += results_table(result);
   if (has_harmonics) {
-    md += estimator_table(result, "Response to the harmonic input: gain / lag (ms)", [](const EstimatorStats& s) {
+    md += estimator_table(result, "Response to the harmonic input: gain / lag (ms)", [](const estimators::EstimatorStats& s) {
       return fmt::format("{:.3f} / {:.2f}", s.harmonics.front().gain, s.harmonics.front().lag_s * 1e3);
     });
   }
   if (has_fdi) {
     md += "### Fault detection\n\n| point | false alarms | correct isolations | false isolations | mean delay (ms) |\n|---|---|---|---|---|\n";
-    for (const StudyPoint& p : result.points) {
+    for (const estimators::StudyPoint& p : result.points) {
       md += fmt::format("| {} | {} | {} of {} runs | {} | {} |\n", p.label, p.fdi.false_alarms,
                         p.fdi.correct_isolations, result.runs, p.fdi.false_isolations,
                         sci(p.fdi.mean_isolation_delay_s * 1e3));

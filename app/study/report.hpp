@@ -30,9 +30,9 @@ struct StudyProvenance {
 /// Writes the CSV tables and report.md into `dir` (created if missing), and the plots unless
 /// `plots` is false; returns the files written, report.md first. Throws std::runtime_error
 /// naming the file and the reason when one cannot be written (the files already written stay).
-std::vector<std::filesystem::path> write_study_report(const StudyDefinition& study,
-                                                      const StudyResult& result,
-                                                      const std::vector<ClaimVerdict>& verdicts,
+std::vector<std::filesystem::path> write_study_report(const estimators::StudyDefinition& study,
+                                                      const estimators::StudyResult& result,
+                                                      const std::vector<estimators::ClaimVerdict>& verdicts,
                                                       const StudyProvenance& provenance,
                                                       const std::filesystem::path& dir);
 

@@ -1,7 +1,6 @@
 #include "redlab/estimators/analysis.hpp"
 
 #include <algorithm>
-#include <charconv>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -9,16 +8,11 @@
 
 #include <Eigen/SVD>
 
+#include "redlab/estimators/number_text.hpp"
 #include "redlab/estimators/parity.hpp"
 
-namespace redlab::analysis {
+namespace redlab::estimators::analysis {
 namespace {
-
-std::string number_text(double v) {
-  char buf[64];
-  const auto result = std::to_chars(buf, buf + sizeof buf, v);
-  return std::string(buf, result.ptr);
-}
 
 void check_probability(double p, const char* name) {
   if (!(p > 0.0 && p < 1.0)) {
@@ -137,17 +131,17 @@ LsAccuracy ls_accuracy(const Block& block, ChannelMask working, double rank_tole
   const Vec3 inv_sigma2 = sigma.array().square().inverse().matrix();
   const Mat3& V = svd.matrixV();
   Covariance cov;
-  cov.P_inD.noalias() = V * inv_sigma2.asDiagonal() * V.transpose();
-  cov.variance_inD = cov.P_inD.diagonal();
-  cov.trace_inD = inv_sigma2.sum();
-  cov.max_eigenvalue_inD = inv_sigma2(2);  // σ sorted decreasing, so 1/σ² is largest last
+  cov.P_D.noalias() = V * inv_sigma2.asDiagonal() * V.transpose();
+  cov.variance_D = cov.P_D.diagonal();
+  cov.trace_D = inv_sigma2.sum();
+  cov.max_eigenvalue_D = inv_sigma2(2);  // σ sorted decreasing, so 1/σ² is largest last
   out.covariance = cov;
   return out;
 }
 
-double equalisation_functional(const Vec3& variance_inD) {
-  const double mean = variance_inD.mean();
-  return (variance_inD.array() - mean).square().sum();
+double equalisation_functional(const Vec3& variance_D) {
+  const double mean = variance_D.mean();
+  return (variance_D.array() - mean).square().sum();
 }
 
 FailureCase analyze_failure_set(const Block& block, std::vector<int> failed_sensors,
@@ -201,13 +195,13 @@ FailureAnalysis analyze_failures(const Block& block, const AnalysisOptions& opti
       if (fc.accuracy.observable) {
         const Covariance& cov = *fc.accuracy.covariance;
         ++sum.observable_cases;
-        widen(sum.x_variance_inD, cov.variance_inD.x());
-        widen(sum.y_variance_inD, cov.variance_inD.y());
-        widen(sum.z_variance_inD, cov.variance_inD.z());
-        widen(sum.component_variance_inD, cov.variance_inD.minCoeff());
-        widen(sum.component_variance_inD, cov.variance_inD.maxCoeff());
-        widen(sum.trace_inD, cov.trace_inD);
-        widen(sum.max_eigenvalue_inD, cov.max_eigenvalue_inD);
+        widen(sum.x_variance_D, cov.variance_D.x());
+        widen(sum.y_variance_D, cov.variance_D.y());
+        widen(sum.z_variance_D, cov.variance_D.z());
+        widen(sum.component_variance_D, cov.variance_D.minCoeff());
+        widen(sum.component_variance_D, cov.variance_D.maxCoeff());
+        widen(sum.trace_D, cov.trace_D);
+        widen(sum.max_eigenvalue_D, cov.max_eigenvalue_D);
       }
       sum.detectable_cases += fc.detectable ? 1 : 0;
       sum.isolable_cases += fc.isolable ? 1 : 0;
@@ -245,33 +239,33 @@ RotationSweep sweep_rotation(const Block& block, int failed_sensor, double step_
         sum_defined = false;
         continue;
       }
-      const double I = equalisation_functional(acc.covariance->variance_inD);
+      const double I = equalisation_functional(acc.covariance->variance_D);
       sum += I;
       if (j == failed_sensor) {
-        pt.variance_inD = acc.covariance->variance_inD;
-        pt.I_inD2 = I;
+        pt.variance_D = acc.covariance->variance_D;
+        pt.I_D2 = I;
       }
     }
     if (sum_defined) {
-      pt.sum_I_inD2 = sum;
+      pt.sum_I_D2 = sum;
     }
     out.points.push_back(pt);
   }
   std::vector<Sample> samples;
   for (const RotationPoint& pt : out.points) {
-    samples.push_back({pt.angle_deg, pt.I_inD2});
+    samples.push_back({pt.angle_deg, pt.I_D2});
   }
-  first_minimum(samples, out.minimum_I_inD2, out.optimum_deg);
+  first_minimum(samples, out.minimum_I_D2, out.optimum_deg);
   bool all_sums = true;
   for (const RotationPoint& pt : out.points) {
-    if (!pt.sum_I_inD2) {
+    if (!pt.sum_I_D2) {
       all_sums = false;
       break;
     }
-    widen(out.sum_I_inD2, *pt.sum_I_inD2);
+    widen(out.sum_I_D2, *pt.sum_I_D2);
   }
   if (!all_sums) {
-    out.sum_I_inD2.reset();
+    out.sum_I_D2.reset();
   }
   return out;
 }
@@ -292,7 +286,7 @@ AlphaSweep sweep_octa_alpha(double step_deg, double rank_tolerance) {
     pt.alpha_deg = alpha;
     const LsAccuracy all = ls_accuracy(block, block.all_channels(), rank_tolerance);
     if (all.observable) {
-      pt.trace_inD = all.covariance->trace_inD;
+      pt.trace_D = all.covariance->trace_D;
     }
     double worst = 0.0;
     bool defined = true;
@@ -303,18 +297,18 @@ AlphaSweep sweep_octa_alpha(double step_deg, double rank_tolerance) {
         defined = false;
         break;
       }
-      worst = std::max(worst, acc.covariance->trace_inD);
+      worst = std::max(worst, acc.covariance->trace_D);
     }
     if (defined) {
-      pt.worst_single_failure_trace_inD = worst;
+      pt.worst_single_failure_trace_D = worst;
     }
     out.points.push_back(pt);
   }
   std::vector<Sample> samples;
   for (const AlphaPoint& pt : out.points) {
-    samples.push_back({pt.alpha_deg, pt.trace_inD});
+    samples.push_back({pt.alpha_deg, pt.trace_D});
   }
-  first_minimum(samples, out.minimum_trace_inD, out.optimum_deg);
+  first_minimum(samples, out.minimum_trace_D, out.optimum_deg);
   return out;
 }
 
@@ -386,4 +380,4 @@ Reliability reliability(const Block& block, double lambda_per_h, double hours, i
   return out;
 }
 
-}  // namespace redlab::analysis
+}  // namespace redlab::estimators::analysis

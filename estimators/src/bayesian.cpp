@@ -5,7 +5,7 @@
 
 #include <Eigen/Cholesky>
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 /// Relative tolerance on |C(i,j) − C(j,i)| against the largest |C| entry.
@@ -48,7 +48,7 @@ Bayesian::Bayesian(const Block& block, const ChannelNoise& noise, const Bayesian
     if (Eigen::LLT<Mat3>(external_->C_inB).info() != Eigen::Success) {
       throw std::invalid_argument(
           "bayesian estimator: prior covariance C is not positive definite (smallest diagonal "
-          "entry " + shortest_text(external_->C_inB.diagonal().minCoeff()) + " (m/s²)²)");
+          "entry " + number_text(external_->C_inB.diagonal().minCoeff()) + " (m/s²)²)");
     }
   } else if (configured_triad_) {
     // Reuse the no-redundancy estimator's validation of a configured triad.
@@ -112,4 +112,4 @@ Status Bayesian::update(const Measurement& m, double /*dt_s*/, Estimate& out) {
   return readout_.apply(m, out);
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

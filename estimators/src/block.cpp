@@ -6,7 +6,7 @@
 
 #include <Eigen/SVD>
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 std::string fmt_vec(const Vec3& v) {
@@ -193,4 +193,4 @@ Block Block::rotated_about_z(double angle_rad, std::string new_name) const {
   return Block(new_name.empty() ? name_ : std::move(new_name), std::move(axes), sensors_);
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

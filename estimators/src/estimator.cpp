@@ -1,6 +1,6 @@
 #include "redlab/estimators/estimator.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 std::string_view to_string(Status s) {
   switch (s) {
@@ -16,4 +16,4 @@ std::string_view to_string(Status s) {
   return "unknown status";
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

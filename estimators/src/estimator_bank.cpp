@@ -4,7 +4,7 @@
 #include <string>
 #include <utility>
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 NetTopology bank_topology(int channel_count, const BankNetTraining& training) {
@@ -167,4 +167,4 @@ void EstimatorBank::update(const Measurement& m, double dt_s, BankResult& out) n
   }
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -6,9 +6,10 @@
 #include <stdexcept>
 #include <string>
 
+#include "redlab/estimators/number_text.hpp"
 #include "redlab/estimators/stats.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
@@ -39,7 +40,7 @@ double cusum_threshold_for_arl(double kappa, double arl) noexcept {
 
 void check_open_unit(double v, const char* name) {
   if (!(v > 0.0 && v < 1.0)) {
-    throw std::invalid_argument(std::string("FDI option ") + name + " = " + std::to_string(v) +
+    throw std::invalid_argument(std::string("FDI option ") + name + " = " + number_text(v) +
                                 " is outside (0, 1)");
   }
 }
@@ -50,11 +51,11 @@ void check_options(const FdiOptions& o) {
   check_open_unit(o.p_isolate, "p_isolate");
   check_open_unit(o.p_clear, "p_clear");
   if (!(o.cusum_drift > 0.0) || !std::isfinite(o.cusum_drift)) {
-    throw std::invalid_argument("FDI option cusum_drift = " + std::to_string(o.cusum_drift) +
+    throw std::invalid_argument("FDI option cusum_drift = " + number_text(o.cusum_drift) +
                                 " must be a positive number");
   }
   if (!(o.noise_correlation >= 0.0 && o.noise_correlation < 1.0)) {
-    throw std::invalid_argument("FDI option noise_correlation = " + std::to_string(o.noise_correlation) +
+    throw std::invalid_argument("FDI option noise_correlation = " + number_text(o.noise_correlation) +
                                 " is outside [0, 1)");
   }
   if (o.window < 2 || o.window > kMaxFdiWindow) {
@@ -63,7 +64,7 @@ void check_options(const FdiOptions& o) {
   }
   if (!(o.isolation_margin >= 0.0) || !std::isfinite(o.isolation_margin)) {
     throw std::invalid_argument("FDI option isolation_margin = " +
-                                std::to_string(o.isolation_margin) + " must be ≥ 0");
+                                number_text(o.isolation_margin) + " must be ≥ 0");
   }
   if (o.confirm_samples < 1) {
     throw std::invalid_argument("FDI option confirm_samples = " +
@@ -352,4 +353,4 @@ FdiResult FaultDetector::update(const VecN& y) noexcept {
   return r;
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -9,7 +9,7 @@
 
 #include "redlab/estimators/least_squares.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 /// Relative tolerance on asymmetry of D and P0, against their largest entry.
@@ -38,7 +38,7 @@ Mat3 checked_covariance(const Mat3& X, const char* what, bool definite) {
   const bool ok = definite ? lo > 0.0 : lo >= -kSemidefiniteTolerance * std::max(hi, 0.0);
   if (!ok) {
     throw std::invalid_argument(std::string("kalman filter: ") + what + " has eigenvalue " +
-                                shortest_text(lo) + " (m/s²)²; it must be positive " +
+                                number_text(lo) + " (m/s²)²; it must be positive " +
                                 (definite ? "definite" : "semidefinite"));
   }
   return Xs;
@@ -178,4 +178,4 @@ Status Kalman::update(const Measurement& m, double /*dt_s*/, Estimate& out) {
   return Status::kOk;
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

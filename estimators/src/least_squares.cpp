@@ -2,7 +2,7 @@
 
 #include <Eigen/Cholesky>
 
-namespace redlab {
+namespace redlab::estimators {
 
 LinearSolution solve_least_squares(const MatN3& N_w, const MatNN& R_w) {
   Mat3 NtN;
@@ -72,4 +72,4 @@ Status MaxLikelihood::update(const Measurement& m, double /*dt_s*/, Estimate& ou
   return readout_.apply(m, out);
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -1,7 +1,6 @@
 #include "redlab/estimators/linear_estimation.hpp"
 
 #include <algorithm>
-#include <charconv>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -9,7 +8,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/SVD>
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 /// Relative tolerance on |R(i,j) − R(j,i)| against the largest |R| entry.
@@ -24,16 +23,10 @@ void require_channel_count(int n, std::string_view what) {
 
 }  // namespace
 
-std::string shortest_text(double x) {
-  std::array<char, 32> buf{};
-  const auto res = std::to_chars(buf.data(), buf.data() + buf.size(), x);
-  return std::string(buf.data(), res.ptr);
-}
-
 ChannelNoise ChannelNoise::white(int channel_count, double variance_m2ps4) {
   require_channel_count(channel_count, "white channel noise");
   if (!std::isfinite(variance_m2ps4) || variance_m2ps4 <= 0.0) {
-    throw std::invalid_argument("white channel noise: variance " + shortest_text(variance_m2ps4) +
+    throw std::invalid_argument("white channel noise: variance " + number_text(variance_m2ps4) +
                                 " (m/s²)² must be finite and > 0");
   }
   MatNN R = MatNN::Identity(channel_count, channel_count) * variance_m2ps4;
@@ -47,7 +40,7 @@ ChannelNoise ChannelNoise::independent(const VecN& variances_m2ps4) {
     const double v = variances_m2ps4(i);
     if (!std::isfinite(v) || v <= 0.0) {
       throw std::invalid_argument("independent channel noise: variance of channel " +
-                                  std::to_string(i) + " is " + shortest_text(v) +
+                                  std::to_string(i) + " is " + number_text(v) +
                                   " (m/s²)²; it must be finite and > 0");
     }
   }
@@ -72,9 +65,9 @@ ChannelNoise ChannelNoise::correlated(const MatNN& R_m2ps4) {
       if (asym > kSymmetryTolerance * scale) {
         throw std::invalid_argument("channel noise covariance is not symmetric: R(" +
                                     std::to_string(i) + "," + std::to_string(j) + ") = " +
-                                    shortest_text(R_m2ps4(i, j)) + " but R(" + std::to_string(j) +
+                                    number_text(R_m2ps4(i, j)) + " but R(" + std::to_string(j) +
                                     "," + std::to_string(i) + ") = " +
-                                    shortest_text(R_m2ps4(j, i)));
+                                    number_text(R_m2ps4(j, i)));
       }
     }
   }
@@ -83,7 +76,7 @@ ChannelNoise ChannelNoise::correlated(const MatNN& R_m2ps4) {
   if (llt.info() != Eigen::Success) {
     throw std::invalid_argument("channel noise covariance is not positive definite (Cholesky "
                                 "factorisation failed); smallest diagonal entry " +
-                                shortest_text(R_sym.diagonal().minCoeff()) + " (m/s²)²");
+                                number_text(R_sym.diagonal().minCoeff()) + " (m/s²)²");
   }
   return ChannelNoise(R_sym);
 }
@@ -222,4 +215,4 @@ Status LinearReadout::apply(const Measurement& m, Estimate& out) const {
   return Status::kOk;
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

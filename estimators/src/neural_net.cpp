@@ -6,7 +6,9 @@
 #include <string>
 #include <utility>
 
-namespace redlab {
+#include "redlab/estimators/number_text.hpp"
+
+namespace redlab::estimators {
 namespace {
 
 /// Half-width of the input region where each activation is far from saturation, the region
@@ -65,8 +67,8 @@ void check_scaling(const AffineScaling& s, int expected, const char* which) {
   for (Eigen::Index i = 0; i < s.gain.size(); ++i) {
     if (!std::isfinite(s.center(i)) || !std::isfinite(s.gain(i)) || s.gain(i) == 0.0) {
       throw std::invalid_argument(std::string(which) + " scaling entry " + std::to_string(i) +
-                                  ": center " + std::to_string(s.center(i)) + ", gain " +
-                                  std::to_string(s.gain(i)) +
+                                  ": center " + number_text(s.center(i)) + ", gain " +
+                                  number_text(s.gain(i)) +
                                   " (gains must be finite and non-zero)");
     }
   }
@@ -373,4 +375,4 @@ Eigen::MatrixXd FeedForwardNet::jacobian(const Eigen::VectorXd& x) const {
   return J;
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -4,8 +4,9 @@
 #include <string>
 
 #include "redlab/estimators/nn_training_data.hpp"
+#include "redlab/estimators/number_text.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 /// Relative tolerance on R's asymmetry and on its negative eigenvalues (rounding in a fit).
@@ -21,7 +22,7 @@ MatNN covariance_square_root(const MatNN& R) {
   const double lowest = eig.eigenvalues().minCoeff();
   if (lowest < -kCovarianceTolerance * scale) {
     throw std::invalid_argument("channel noise covariance R is not positive semi-definite: "
-                                "smallest eigenvalue " + std::to_string(lowest) + " (m/s²)²");
+                                "smallest eigenvalue " + number_text(lowest) + " (m/s²)²");
   }
   const VecN sd = eig.eigenvalues().cwiseMax(0.0).cwiseSqrt();
   return eig.eigenvectors() * sd.asDiagonal();
@@ -63,12 +64,12 @@ TrainingData make_training_data(const Block& block, const MatNN& R_channels,
   if (f.shape == ForceShape::kSphere &&
       !(f.radius_mps2 > 0.0 && f.scale_min >= 0.0 && f.scale_max >= f.scale_min)) {
     throw std::invalid_argument("sphere sampling needs radius > 0 and 0 ≤ scale_min ≤ scale_max, "
-                                "got radius " + std::to_string(f.radius_mps2) + " m/s², scales " +
-                                std::to_string(f.scale_min) + ".." + std::to_string(f.scale_max));
+                                "got radius " + number_text(f.radius_mps2) + " m/s², scales " +
+                                number_text(f.scale_min) + ".." + number_text(f.scale_max));
   }
   if (f.shape == ForceShape::kBox && !(f.half_width_mps2 > 0.0)) {
     throw std::invalid_argument("box sampling needs half_width > 0, got " +
-                                std::to_string(f.half_width_mps2) + " m/s²");
+                                number_text(f.half_width_mps2) + " m/s²");
   }
 
   const MatN3 N = block.N();
@@ -101,4 +102,4 @@ TrainingData make_training_data(const Block& block, const MatNN& R_channels,
   return data;
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -5,7 +5,7 @@
 
 #include "redlab/estimators/neural_net.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 NeuralNetEstimator::NeuralNetEstimator(const Block& block)
     : N_inB_(block.N()), n_(block.channel_count()), masked_y_(VecN::Zero(n_)) {
@@ -101,4 +101,4 @@ Status NeuralNetEstimator::update(const Measurement& m, double /*dt_s*/, Estimat
   return Status::kOk;
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

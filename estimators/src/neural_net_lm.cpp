@@ -4,8 +4,9 @@
 #include <string>
 
 #include "redlab/estimators/levenberg_marquardt.hpp"
+#include "redlab/estimators/number_text.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 /// Relative change of the mean squared error below which a step counts as no improvement.
@@ -24,9 +25,9 @@ void check_options(const LmOptions& o) {
     throw std::invalid_argument(
         "Levenberg–Marquardt options out of range: need max_epochs ≥ 0, goal_mse ≥ 0, "
         "min_gradient ≥ 0, mu_initial > 0, 0 < mu_decrease < 1, mu_increase > 1, mu_min ≥ 0, "
-        "mu_max ≥ mu_initial; got mu_initial " + std::to_string(o.mu_initial) +
-        ", mu_decrease " + std::to_string(o.mu_decrease) + ", mu_increase " +
-        std::to_string(o.mu_increase) + ", mu_max " + std::to_string(o.mu_max));
+        "mu_max ≥ mu_initial; got mu_initial " + number_text(o.mu_initial) +
+        ", mu_decrease " + number_text(o.mu_decrease) + ", mu_increase " +
+        number_text(o.mu_increase) + ", mu_max " + number_text(o.mu_max));
   }
 }
 
@@ -185,4 +186,4 @@ TrainedNet train_neural_net(const NetTopology& topology, const TrainingData& dat
   return result;
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -9,7 +9,7 @@
 
 #include "redlab/estimators/neural_net.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 constexpr std::string_view kMagic = "redlab-neural-net";
@@ -287,4 +287,4 @@ FeedForwardNet FeedForwardNet::from_text(std::string_view text) {
   return net;
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -9,7 +9,7 @@
 #include <Eigen/LU>
 #include <Eigen/SVD>
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 /// Condition numbers within this relative distance of the best so far count as a tie, which
@@ -137,4 +137,4 @@ Status NoRedundancy::update(const Measurement& m, double /*dt_s*/, Estimate& out
   return readout_.apply(m, out);
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -6,9 +6,10 @@
 #include <stdexcept>
 #include <string>
 
+#include "redlab/estimators/number_text.hpp"
 #include "redlab/estimators/stats.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
@@ -77,9 +78,9 @@ ParitySpace::ParitySpace(const Block& block, ChannelMask working, const MatNN& R
     for (int j = 0; j < i; ++j) {
       if (std::abs(R(i, j) - R(j, i)) > kSymmetryTolerance * scale) {
         throw std::invalid_argument("noise covariance R is not symmetric: R(" + std::to_string(i) +
-                                    "," + std::to_string(j) + ") = " + std::to_string(R(i, j)) +
+                                    "," + std::to_string(j) + ") = " + number_text(R(i, j)) +
                                     " but R(" + std::to_string(j) + "," + std::to_string(i) +
-                                    ") = " + std::to_string(R(j, i)));
+                                    ") = " + number_text(R(j, i)));
       }
     }
   }
@@ -280,14 +281,14 @@ FdiCapability ParitySpace::capability(double p_fa, double p_md) const {
 FdiCapability fdi_capability(const Block& block, ChannelMask working, const MatNN& R, double p_fa,
                              double p_md) {
   if (!(p_fa > 0.0 && p_fa < 1.0)) {
-    throw std::invalid_argument("false-alarm probability p_fa = " + std::to_string(p_fa) +
+    throw std::invalid_argument("false-alarm probability p_fa = " + number_text(p_fa) +
                                 " is outside (0, 1)");
   }
   if (!(p_md > 0.0 && p_md < 1.0)) {
-    throw std::invalid_argument("missed-detection probability p_md = " + std::to_string(p_md) +
+    throw std::invalid_argument("missed-detection probability p_md = " + number_text(p_md) +
                                 " is outside (0, 1)");
   }
   return ParitySpace(block, working, R).capability(p_fa, p_md);
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -7,8 +7,9 @@
 #include <vector>
 
 #include "redlab/estimators/block.hpp"
+#include "redlab/estimators/number_text.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 /// Unit vector from polar angle θ from +z and azimuth φ from +x, counter-clockwise about +z (rad).
@@ -77,15 +78,6 @@ int parse_count(std::string_view spec, std::string_view text, int lo, int hi) {
                        std::to_string(hi));
   }
   return value;
-}
-
-std::string number_text(double v) {
-  std::string s = std::to_string(v);
-  s.erase(s.find_last_not_of('0') + 1);
-  if (!s.empty() && s.back() == '.') {
-    s.pop_back();
-  }
-  return s;
 }
 
 /// Half-octahedron construction for dual-axis sensors. Sensor k sits on the face whose outward
@@ -223,4 +215,4 @@ Block make_preset(std::string_view spec) {
   bad_spec(spec, "unknown preset");
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

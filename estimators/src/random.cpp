@@ -4,7 +4,7 @@
 
 #include "redlab/estimators/types.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 constexpr std::uint64_t kGolden = 0x9e3779b97f4a7c15ULL;
@@ -76,4 +76,4 @@ double SimRng::truncated_normal(double limit) {
   }
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

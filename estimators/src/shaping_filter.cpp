@@ -5,12 +5,13 @@
 #include <Eigen/QR>
 #include <algorithm>
 #include <cmath>
-#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <utility>
 
-namespace redlab {
+#include "redlab/estimators/number_text.hpp"
+
+namespace redlab::estimators {
 
 namespace {
 
@@ -31,13 +32,6 @@ constexpr double kModelVarianceRelTol = 1e-6;
 constexpr double kExpStepNorm = 0.125;
 
 [[noreturn]] void fail(const std::string& what) { throw std::invalid_argument(what); }
-
-std::string num(double x) {
-  std::ostringstream os;
-  os.precision(12);
-  os << x;
-  return os.str();
-}
 
 /// Coefficients without the highest-order exact zeros.
 std::vector<double> trimmed(const std::vector<double>& c) {
@@ -144,13 +138,13 @@ struct Factorisation {
 Factorisation factorise(const RationalPsd& psd) {
   for (std::size_t k = 0; k < psd.numerator.size(); ++k) {
     if (!std::isfinite(psd.numerator[k])) {
-      fail("RationalPsd: numerator[" + std::to_string(k) + "] = " + num(psd.numerator[k]) +
+      fail("RationalPsd: numerator[" + std::to_string(k) + "] = " + number_text(psd.numerator[k]) +
            " is not finite");
     }
   }
   for (std::size_t k = 0; k < psd.denominator.size(); ++k) {
     if (!std::isfinite(psd.denominator[k])) {
-      fail("RationalPsd: denominator[" + std::to_string(k) + "] = " + num(psd.denominator[k]) +
+      fail("RationalPsd: denominator[" + std::to_string(k) + "] = " + number_text(psd.denominator[k]) +
            " is not finite");
     }
   }
@@ -182,15 +176,15 @@ Factorisation factorise(const RationalPsd& psd) {
   }
   if (!(f.num.back() / f.den.back() > 0.0)) {
     fail("RationalPsd: numerator[" + std::to_string(p) + "]/denominator[" + std::to_string(q) +
-         "] = " + num(f.num.back() / f.den.back()) +
+         "] = " + number_text(f.num.back() / f.den.back()) +
          " < 0 makes S(f) negative at high frequency; flip the sign of the numerator");
   }
   // Poles: u-roots of the denominator, none on u ≥ 0; s = −√(−u) (left half plane).
   for (const Complex u : polynomial_roots(f.den)) {
     if (on_real_omega_axis(u)) {
-      fail("RationalPsd: the denominator has a root ω² = " + num(u.real()) +
+      fail("RationalPsd: the denominator has a root ω² = " + number_text(u.real()) +
            " ≥ 0, i.e. a pole of S on the real axis at f = " +
-           num(std::sqrt(u.real()) / kTwoPi) + " Hz; every root of the denominator in ω² must "
+           number_text(std::sqrt(u.real()) / kTwoPi) + " Hz; every root of the denominator in ω² must "
            "be negative or complex");
     }
     f.poles.push_back(-std::sqrt(-u));
@@ -226,8 +220,8 @@ Factorisation factorise(const RationalPsd& psd) {
     std::sort(axis.begin(), axis.end());
     for (std::size_t i = 0; i < axis.size(); i += 2) {
       if (i + 1 == axis.size() || std::abs(axis[i + 1] - axis[i]) > 1e-4 * axis[i]) {
-        fail("RationalPsd: the numerator has a simple root ω² = " + num(axis[i]) +
-             " > 0, so S(f) changes sign at f = " + num(std::sqrt(axis[i]) / kTwoPi) +
+        fail("RationalPsd: the numerator has a simple root ω² = " + number_text(axis[i]) +
+             " > 0, so S(f) changes sign at f = " + number_text(std::sqrt(axis[i]) / kTwoPi) +
              " Hz; S must be ≥ 0 (real-axis zeros need even multiplicity)");
       }
       f.zero_factors.push_back({{0.5 * (axis[i] + axis[i + 1]), 0.0, 1.0}});
@@ -383,7 +377,7 @@ ContinuousModel realise(const Factorisation& f) {
     const double v = model.Sigma(i, i);
     if (!(v > 0.0) || !std::isfinite(v)) {
       fail("shaping filter: state " + std::to_string(i) +
-           " of the realisation has stationary variance " + num(v) +
+           " of the realisation has stationary variance " + number_text(v) +
            " (uncontrollable or numerically singular spectral factor)");
     }
     t(i) = std::sqrt(v);
@@ -452,7 +446,7 @@ double rational_psd_variance(const RationalPsd& psd) {
 namespace {
 void require_positive(double v, const char* what) {
   if (!(v > 0.0) || !std::isfinite(v)) {
-    fail(std::string(what) + " = " + num(v) + " must be positive and finite");
+    fail(std::string(what) + " = " + number_text(v) + " must be positive and finite");
   }
 }
 }  // namespace
@@ -477,7 +471,7 @@ OscillatorPsd::OscillatorPsd(double sigma, double natural_frequency_hz, double d
   require_positive(natural_frequency_hz, "OscillatorPsd: natural_frequency_hz (Hz)");
   require_positive(damping, "OscillatorPsd: damping (zeta, dimensionless)");
   if (damping < 1e-6) {
-    fail("OscillatorPsd: damping = " + num(damping) +
+    fail("OscillatorPsd: damping = " + number_text(damping) +
          " is below 1e-6; the resonance is too sharp to factorise reliably");
   }
 }
@@ -501,13 +495,13 @@ BandLimitedPsd::BandLimitedPsd(double sigma, double f_low_hz, double f_high_hz, 
     : sigma_(sigma), f_low_hz_(f_low_hz), f_high_hz_(f_high_hz), order_(order) {
   require_positive(sigma, "BandLimitedPsd: sigma (units)");
   if (!(f_low_hz >= 0.0) || !std::isfinite(f_low_hz)) {
-    fail("BandLimitedPsd: f_low_hz = " + num(f_low_hz) +
+    fail("BandLimitedPsd: f_low_hz = " + number_text(f_low_hz) +
          " must be finite and ≥ 0 (0 gives a low-pass)");
   }
   require_positive(f_high_hz, "BandLimitedPsd: f_high_hz (Hz)");
   if (!(f_low_hz < f_high_hz)) {
-    fail("BandLimitedPsd: f_low_hz = " + num(f_low_hz) + " must be below f_high_hz = " +
-         num(f_high_hz));
+    fail("BandLimitedPsd: f_low_hz = " + number_text(f_low_hz) + " must be below f_high_hz = " +
+         number_text(f_high_hz));
   }
   if (order < 1) {
     fail("BandLimitedPsd: order = " + std::to_string(order) + " must be ≥ 1");
@@ -574,7 +568,7 @@ RationalTargetPsd::RationalTargetPsd(RationalPsd psd)
 ShapingFilter::ShapingFilter(const RationalPsd& psd, double dt_s, double variance)
     : psd_(psd), dt_s_(dt_s) {
   if (!(dt_s > 0.0) || !std::isfinite(dt_s)) {
-    fail("ShapingFilter: dt_s = " + num(dt_s) + " (sample period, s) must be positive and finite");
+    fail("ShapingFilter: dt_s = " + number_text(dt_s) + " (sample period, s) must be positive and finite");
   }
   const Factorisation f = factorise(psd);
   psd_.numerator = f.num;
@@ -631,7 +625,7 @@ ShapingFilter::ShapingFilter(const RationalPsd& psd, double dt_s, double varianc
   }
   if (!converged) {
     fail("ShapingFilter: the innovations Riccati iteration did not converge in " +
-         std::to_string(kRiccatiMaxIterations) + " steps at dt_s = " + num(dt_s) +
+         std::to_string(kRiccatiMaxIterations) + " steps at dt_s = " + number_text(dt_s) +
          ": the sampled spectrum nearly vanishes somewhere (e.g. a band-pass f_low far below "
          "the sample rate); raise f_low or dt_s");
   }
@@ -653,9 +647,9 @@ ShapingFilter::ShapingFilter(const RationalPsd& psd, double dt_s, double varianc
   // spanning more than ~50:1 in frequency, whose expanded ω² coefficients cancel badly).
   const double mv = model_variance();
   if (!(std::abs(mv / variance_ - 1.0) <= kModelVarianceRelTol)) {
-    fail("ShapingFilter: numerical accuracy lost: the discrete model's variance " + num(mv) +
-         " differs from the target's " + num(variance_) + " by more than " +
-         num(kModelVarianceRelTol) + " (relative); lower the order or narrow the band ratio");
+    fail("ShapingFilter: numerical accuracy lost: the discrete model's variance " + number_text(mv) +
+         " differs from the target's " + number_text(variance_) + " by more than " +
+         number_text(kModelVarianceRelTol) + " (relative); lower the order or narrow the band ratio");
   }
 }
 
@@ -726,4 +720,4 @@ double ShapingFilter::model_psd(double f_hz) const {
   return 2.0 * dt_s_ * std::norm(H);
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

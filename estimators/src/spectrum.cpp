@@ -5,9 +5,10 @@
 #include <stdexcept>
 #include <string>
 
+#include "redlab/estimators/number_text.hpp"
 #include "redlab/estimators/types.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 namespace {
 
@@ -50,7 +51,7 @@ void fft_radix2(std::span<std::complex<double>> data) {
 
 WelchPsd welch_psd(std::span<const double> x, double fs_hz, int segment_length, double overlap) {
   if (!(fs_hz > 0.0) || !std::isfinite(fs_hz)) {
-    throw std::invalid_argument("welch_psd: fs_hz = " + std::to_string(fs_hz) +
+    throw std::invalid_argument("welch_psd: fs_hz = " + number_text(fs_hz) +
                                 " (sample rate, Hz) must be positive and finite");
   }
   if (segment_length < 4 || !is_power_of_two(static_cast<std::size_t>(segment_length))) {
@@ -64,13 +65,13 @@ WelchPsd welch_psd(std::span<const double> x, double fs_hz, int segment_length, 
                                 std::to_string(segment_length));
   }
   if (!(overlap >= 0.0 && overlap < 1.0)) {
-    throw std::invalid_argument("welch_psd: overlap = " + std::to_string(overlap) +
+    throw std::invalid_argument("welch_psd: overlap = " + number_text(overlap) +
                                 " must be in [0, 1)");
   }
   const long overlap_samples = std::lround(overlap * static_cast<double>(segment_length));
   const std::size_t S = static_cast<std::size_t>(segment_length - overlap_samples);
   if (S < 1) {
-    throw std::invalid_argument("welch_psd: overlap = " + std::to_string(overlap) +
+    throw std::invalid_argument("welch_psd: overlap = " + number_text(overlap) +
                                 " leaves a step of less than one sample");
   }
   for (std::size_t i = 0; i < x.size(); ++i) {
@@ -135,4 +136,4 @@ WelchPsd welch_psd(std::span<const double> x, double fs_hz, int segment_length, 
   return out;
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -4,8 +4,16 @@
 #include <cmath>
 #include <limits>
 
-namespace redlab::stats {
+namespace redlab::estimators::stats {
 namespace {
+
+/// log Γ(a) without std::lgamma's write to the global `signgam`, which races when several study
+/// threads compute thresholds at once (ThreadSanitizer found it); every argument here is > 0.
+double log_gamma(double a) {
+  int sign = 0;
+  return ::lgamma_r(a, &sign);
+}
+
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr double kInf = std::numeric_limits<double>::infinity();
@@ -22,7 +30,7 @@ constexpr int kMaxRootIterations = 300;
 
 /// log of x^a·e^(−x)/Γ(a+1), the common prefactor of the incomplete-gamma series.
 double log_gamma_series_prefactor(double a, double x) {
-  return a * std::log(x) - x - std::lgamma(a + 1.0);
+  return a * std::log(x) - x - log_gamma(a + 1.0);
 }
 
 /// Σ_{n≥0} x^n / ((a+1)…(a+n)), the series part of P(a, x).
@@ -70,7 +78,7 @@ double gamma_q_fraction(double a, double x) {
       break;
     }
   }
-  return std::exp(a * std::log(x) - x - std::lgamma(a)) * h;
+  return std::exp(a * std::log(x) - x - log_gamma(a)) * h;
 }
 
 /// log P(a, x) for x > 0, accurate also where P underflows.
@@ -286,7 +294,7 @@ double chi2_pdf(double x, double k) {
   if (x == 0.0) {
     return k < 2.0 ? kInf : (k == 2.0 ? 0.5 : 0.0);
   }
-  return std::exp((a - 1.0) * std::log(x) - 0.5 * x - a * kLn2 - std::lgamma(a));
+  return std::exp((a - 1.0) * std::log(x) - 0.5 * x - a * kLn2 - log_gamma(a));
 }
 
 double chi2_threshold(double alpha, double k) {
@@ -356,7 +364,7 @@ double ncchi2_cdf(double x, double k, double lambda) {
   const double log_mu = std::log(mu);
   const double log_y = std::log(y);
   const double j0 = std::floor(mu);
-  const double log_w0 = -mu + j0 * log_mu - std::lgamma(j0 + 1.0);
+  const double log_w0 = -mu + j0 * log_mu - log_gamma(j0 + 1.0);
   const double log_P0 = log_gamma_p(a + j0, y);
   const double log_t0 = log_gamma_series_prefactor(a + j0, y);
 
@@ -432,4 +440,4 @@ double detectable_noncentrality(double p_fa, double p_md, double k) {
   return brent_root(f, lo, hi, f_lo, f_hi, kRelTol);
 }
 
-}  // namespace redlab::stats
+}  // namespace redlab::estimators::stats

@@ -13,9 +13,10 @@
 
 #include "redlab/estimators/linear_estimation.hpp"
 #include "redlab/estimators/nn_training_data.hpp"
+#include "redlab/estimators/number_text.hpp"
 #include "redlab/estimators/random.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 // At most this many tasks (blocks of consecutive runs) per sweep point: bounds the memory of the
@@ -33,8 +34,6 @@ constexpr std::uint64_t kStreamNoise = 5;     // within a run: measurement noise
 [[noreturn]] void fail(const StudyDefinition& s, const std::string& what) {
   throw std::invalid_argument("study \"" + s.name + "\": " + what);
 }
-
-std::string num(double x) { return shortest_text(x); }
 
 const std::array<std::pair<SweepParameter, std::string_view>, 8> kParameterNames{{
     {SweepParameter::kNone, "none"},
@@ -392,17 +391,17 @@ MatNN channel_covariance(const ChannelNoiseSpec& spec, int n) {
     return R;
   }
   if (!(std::isfinite(spec.sigma_mps2) && spec.sigma_mps2 > 0.0)) {
-    throw std::invalid_argument("noise.sigma = " + num(spec.sigma_mps2) +
+    throw std::invalid_argument("noise.sigma = " + number_text(spec.sigma_mps2) +
                                 " m/s²; needs a finite value > 0");
   }
   if (!(std::isfinite(spec.diag_spread) && spec.diag_spread >= 1.0)) {
-    throw std::invalid_argument("noise.diag_spread = " + num(spec.diag_spread) +
+    throw std::invalid_argument("noise.diag_spread = " + number_text(spec.diag_spread) +
                                 "; the max/min ratio of R's diagonal is ≥ 1");
   }
   const double rho_min = n > 1 ? -1.0 / (n - 1) : -1.0;
   if (!(std::isfinite(spec.correlation) && spec.correlation > rho_min && spec.correlation < 1.0)) {
-    throw std::invalid_argument("noise.correlation = " + num(spec.correlation) + "; for " +
-                                std::to_string(n) + " channels it must lie in (" + num(rho_min) +
+    throw std::invalid_argument("noise.correlation = " + number_text(spec.correlation) + "; for " +
+                                std::to_string(n) + " channels it must lie in (" + number_text(rho_min) +
                                 ", 1) for R to be positive definite");
   }
   VecN sd(n);
@@ -417,7 +416,7 @@ MatNN channel_covariance(const ChannelNoiseSpec& spec, int n) {
   if (spec.r_norm_m2ps4) {
     const double target = *spec.r_norm_m2ps4;
     if (!(std::isfinite(target) && target > 0.0)) {
-      throw std::invalid_argument("noise.r_norm = " + num(target) +
+      throw std::invalid_argument("noise.r_norm = " + number_text(target) +
                                   " (m/s²)²; needs a finite value > 0");
     }
     const double norm = Eigen::SelfAdjointEigenSolver<MatNN>(R, Eigen::EigenvaluesOnly)
@@ -469,7 +468,7 @@ std::string point_label(const StudyDefinition& study, int index) {
       }
       return text;
     }
-    default: return num(sw.values[i]);
+    default: return number_text(sw.values[i]);
   }
 }
 
@@ -481,7 +480,7 @@ void validate(const StudyDefinition& study) {
                     "; needs ≥ 2 (the variance is taken across runs)");
   }
   if (!(std::isfinite(b.rate_hz) && b.rate_hz > 0.0)) {
-    fail(study, "rate_hz = " + num(b.rate_hz) + "; needs a finite rate > 0");
+    fail(study, "rate_hz = " + number_text(b.rate_hz) + "; needs a finite rate > 0");
   }
   if (b.samples_per_run < 2) {
     fail(study, "samples_per_run = " + std::to_string(b.samples_per_run) + "; needs ≥ 2");
@@ -498,8 +497,8 @@ void validate(const StudyDefinition& study) {
   for (const HarmonicInput& h : b.input.harmonics) {
     if (h.axis < 0 || h.axis > 2) fail(study, "input.harmonic axis = " + std::to_string(h.axis));
     if (!(std::isfinite(h.frequency_hz) && h.frequency_hz > 0.0 && h.frequency_hz < nyquist)) {
-      fail(study, "input.harmonic frequency = " + num(h.frequency_hz) +
-                      " Hz; needs 0 < f < rate/2 = " + num(nyquist) + " Hz");
+      fail(study, "input.harmonic frequency = " + number_text(h.frequency_hz) +
+                      " Hz; needs 0 < f < rate/2 = " + number_text(nyquist) + " Hz");
     }
     if (!std::isfinite(h.amplitude_mps2) || !std::isfinite(h.phase_rad)) {
       fail(study, "input.harmonic amplitude and phase must be finite");
@@ -515,7 +514,7 @@ void validate(const StudyDefinition& study) {
     for (std::size_t k = 1; k < p->t_s.size(); ++k) {
       if (!(p->t_s[k] > p->t_s[k - 1])) {
         fail(study, "input.piecewise times must increase: t[" + std::to_string(k) + "] = " +
-                        num(p->t_s[k]) + " s after " + num(p->t_s[k - 1]) + " s");
+                        number_text(p->t_s[k]) + " s after " + number_text(p->t_s[k - 1]) + " s");
       }
     }
   }
@@ -535,9 +534,9 @@ void validate(const StudyDefinition& study) {
   }
   if (!is_list_sweep(sw.parameter) && sw.parameter != SweepParameter::kNone) {
     for (const double v : sw.values) {
-      if (!std::isfinite(v)) fail(study, "sweep value " + num(v) + " is not finite");
+      if (!std::isfinite(v)) fail(study, "sweep value " + number_text(v) + " is not finite");
       if (sw.parameter == SweepParameter::kDNorm && v < 0.0) {
-        fail(study, "sweep d-norm value " + num(v) + "; needs ≥ 0");
+        fail(study, "sweep d-norm value " + number_text(v) + "; needs ≥ 0");
       }
     }
   }
@@ -797,4 +796,4 @@ StudyResult run_study(const StudyDefinition& study, const ParallelFor& parallel_
   return result;
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -8,7 +8,7 @@
 
 #include "redlab/estimators/linear_estimation.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 const EstimatorStats& of(const StudyPoint& p, BankEstimator e) { return p.estimators[slot(e)]; }
@@ -339,4 +339,4 @@ ClaimVerdict evaluate_claim(std::string_view id, const StudyResult& result) {
   throw std::invalid_argument(message);
 }
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -32,3 +32,9 @@ redlab_add_test(test_app_study_cli
   SOURCES test_study_cli.cpp)
 target_compile_definitions(test_app_study_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
 add_dependencies(test_app_study_cli redlab)
+# -- the app's error path: exit statuses of CLI11's parse errors, did-you-mean (app/suggest.hpp) --
+redlab_add_test(test_app_cli_errors
+  SOURCES test_cli_errors.cpp
+  LIBS redlab::app)
+target_compile_definitions(test_app_cli_errors PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
+add_dependencies(test_app_cli_errors redlab)

@@ -183,6 +183,34 @@ TEST(AnalyzeCli, UnknownBlockListsThePresets) {
   }
 }
 
+TEST(AnalyzeCli, AMalformedBlockFileIsAUsageErrorNamingTheFile) {
+  // A file named on the command line that cannot be used exits 2, as under every subcommand
+  // (app/docs/exit-codes.md); before, analyze gave 1 for it.
+  const std::string path = testing::TempDir() + "analyze_cli_bad_block.toml";
+  std::FILE* f = std::fopen(path.c_str(), "w");
+  ASSERT_NE(f, nullptr);
+  std::fputs("[[sensor]]\naxis = [1, 0, 0]\n[[sensor]]\naxis = [0, 1, 0]\n", f);  // spans 2D only
+  std::fclose(f);
+  const RunResult r = run("analyze '" + path + "'");
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_EQ(r.err.rfind("redlab analyze: ", 0), 0U) << r.err;
+  EXPECT_NE(r.err.find(path), std::string::npos) << r.err;
+  EXPECT_TRUE(r.out.empty()) << r.out;
+  std::remove(path.c_str());
+}
+
+TEST(AnalyzeCli, ParserErrorsExitTwo) {
+  EXPECT_EQ(run("analyze").exit_code, 2);                                  // BLOCK missing
+  EXPECT_EQ(run("analyze n4-octa --max-failures two").exit_code, 2);       // not a number
+  EXPECT_EQ(run("analyze n4-octa --max-failure 2").exit_code, 2);          // unknown option
+}
+
+TEST(AnalyzeCli, RefusedValuesAreQuotedExactly) {
+  const RunResult r = run("analyze triad --reliability --lambda -1e-7 --hours 10");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("--lambda -1e-07 is out of range"), std::string::npos) << r.err;
+}
+
 TEST(AnalyzeCli, AlphaSweepOfAnotherBlockIsRefusedWithAReason) {
   const RunResult r = run("analyze n6-cone --sweep alpha");
   EXPECT_EQ(r.exit_code, 2);

@@ -16,6 +16,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <functional>
 #include <optional>
 #include <span>
@@ -343,6 +344,13 @@ TEST_F(SimCli, ASerialPortFollowsTheLinkAcrossASimRestart) {
   EXPECT_EQ(sim->wait_exit(), 0) << sim->stderr_text();
 }
 
+/// A block file whose two axes span only a plane.
+std::string bad_block_file() {
+  const std::string path = testing::TempDir() + "sim_cli_bad_block.toml";
+  std::ofstream(path) << "[[sensor]]\naxis = [1, 0, 0]\n[[sensor]]\naxis = [0, 1, 0]\n";
+  return path;
+}
+
 TEST_F(SimCli, BadOptionsAreRefusedWithTheOptionAndWhatToDo) {
   struct Case {
     std::vector<std::string> args;
@@ -356,6 +364,8 @@ TEST_F(SimCli, BadOptionsAreRefusedWithTheOptionAndWhatToDo) {
       {{"--modbus-port", "70000"}, 2, "--modbus-port 70000"},
       {{"--can", "vcan0", "--can-base-id", "0x105"}, 2, "--can-base-id 0x105"},
       {{"--can", "vcan0", "--link", "x"}, 2, "--link"},
+      // A block file that exists but is malformed: usage (2), as under every subcommand.
+      {{"--block", bad_block_file()}, 2, "sim_cli_bad_block.toml"},
   };
   int k = 0;
   for (const Case& c : cases) {

@@ -66,9 +66,9 @@ TEST(StudyCli, ABuiltInStudyWritesTheReportTablesAndPlots) {
   const fs::path out = fs::path(testing::TempDir()) / "study_cli_ml";
   fs::remove_all(out);
   const RunResult r = run("study ml-vs-ls --runs 3 --out '" + out.string() + "'");
-  // One run has no spread across runs: refused.
+  // One run has no spread across runs: refused, as a bad value of --runs.
   const RunResult one = run("study ml-vs-ls --runs 1 --out '" + out.string() + "'");
-  EXPECT_EQ(one.exit_code, 1);
+  EXPECT_EQ(one.exit_code, 2);
   EXPECT_NE(one.err.find("needs ≥ 2"), std::string::npos) << one.err;
   ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
   EXPECT_NE(r.out.find("wrote " + (out / "report.md").string()), std::string::npos) << r.out;
@@ -112,15 +112,17 @@ TEST(StudyCli, BadArgumentsAndFilesAreRefusedByName) {
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("--out"), std::string::npos) << r.err;
 
+  // A study that is neither built in nor a file, or a file that is malformed: usage (2), as
+  // for every file named on the command line (app/docs/exit-codes.md).
   r = run("study no-such-study --out /tmp/x");
-  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("the built-in studies are"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("kalman-lag"), std::string::npos) << r.err;
 
   const fs::path bad = fs::path(testing::TempDir()) / "bad-study.toml";
   std::ofstream(bad) << "name = \"b\"\nblock = \"n4-octa\"\n[noise]\nsigma = \"loud\"\n";
   r = run("study '" + bad.string() + "' --out /tmp/x");
-  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find(bad.string() + ":4: noise.sigma: expected a number"), std::string::npos) << r.err;
 
   r = run("study ml-vs-ls --runs 0 --out /tmp/x");
@@ -131,7 +133,8 @@ TEST(StudyCli, BadArgumentsAndFilesAreRefusedByName) {
   const fs::path file = fs::path(testing::TempDir()) / "study-out-is-a-file";
   std::ofstream(file) << "x";
   r = run("study ml-vs-ls --runs 2 --out '" + file.string() + "'");
-  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_EQ(r.exit_code, 1);  // a report that cannot be written is a failure, not a usage error
+  EXPECT_EQ(r.err.rfind("redlab study: ", 0), 0U) << r.err;
   EXPECT_NE(r.err.find("give --out a directory"), std::string::npos) << r.err;
 }
 

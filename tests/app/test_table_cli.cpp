@@ -196,13 +196,16 @@ TEST(TableCliErrors, BadOptionsAreUsageErrors) {
   r = run("table move 1 2 --wait -1 --port 1");
   EXPECT_EQ(r.exit_code, 2);
   expect_has(r.err, "--wait -1 is out of range");
-  r = run("table status --baud 9600");
-  EXPECT_NE(r.exit_code, 0);
+  r = run("table status --baud 9600");  // CLI11's RequiresError: usage too
+  EXPECT_EQ(r.exit_code, 2);
+  expect_has(r.err, "--rtu");
   r = run("table status --unit 300");
   EXPECT_EQ(r.exit_code, 2);
   expect_has(r.err, "--unit 300");
   r = run("table");
-  EXPECT_NE(r.exit_code, 0);
+  EXPECT_EQ(r.exit_code, 2);
+  r = run("table --rig /nonexistent/rig.toml --host 127.0.0.1 status");  // CLI11's ExcludesError
+  EXPECT_EQ(r.exit_code, 2);
 }
 
 /// Two pty pairs joined master to master: a null-modem cable between end_a() and end_b().

@@ -18,7 +18,7 @@ target_link_libraries(bench_pipeline_latency PRIVATE redlab::rig redlab::estimat
 redlab_set_warnings(bench_pipeline_latency)
 # -- run: per-sample bookkeeping of `redlab run` against the bank update --
 add_executable(bench_run_stats bench_run_stats.cpp)
-target_link_libraries(bench_run_stats PRIVATE redlab::app benchmark::benchmark)
+target_link_libraries(bench_run_stats PRIVATE redlab::app redlab::rig benchmark::benchmark)
 redlab_set_warnings(bench_run_stats)
 # -- study: Monte Carlo throughput and thread scaling --
 add_executable(bench_study bench_study.cpp)

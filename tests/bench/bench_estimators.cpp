@@ -15,7 +15,7 @@
 #include "redlab/estimators/least_squares.hpp"
 #include "redlab/estimators/no_redundancy.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 constexpr int kSampleRing = 256;
@@ -158,6 +158,6 @@ BENCHMARK(BM_Kalman)->Arg(6)->Arg(8);
 BENCHMARK(BM_KalmanWithClosure)->Arg(6)->Arg(8);
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators
 
 BENCHMARK_MAIN();

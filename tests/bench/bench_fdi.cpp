@@ -18,7 +18,7 @@
 #include "redlab/estimators/fdi.hpp"
 #include "redlab/estimators/stats.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 constexpr int kSampleRing = 256;
@@ -119,6 +119,6 @@ BENCHMARK(BM_FdiUpdateInAlarm)->Arg(6)->Arg(8);
 BENCHMARK(BM_NaiveParity)->Arg(6)->Arg(8);
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators
 
 BENCHMARK_MAIN();

@@ -12,7 +12,7 @@
 #include "redlab/estimators/neural_net.hpp"
 #include "redlab/estimators/nn_training_data.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 constexpr int kSampleRing = 256;
@@ -105,6 +105,6 @@ BENCHMARK(BM_NeuralNetUpdate)->ArgNames({"ch", "linear"})->ArgsProduct({{6, 8}, 
 BENCHMARK(BM_NaiveForward)->ArgNames({"ch", "linear"})->ArgsProduct({{6, 8}, {0, 1}});
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators
 
 BENCHMARK_MAIN();

@@ -78,7 +78,7 @@ double percentile(std::vector<double> v, double q) {
 }
 
 /// Frames of the simulated n4-octa board, precomputed so that encoding is not timed.
-std::vector<std::vector<std::uint8_t>> board_frames(const Block& block, int count) {
+std::vector<std::vector<std::uint8_t>> board_frames(const estimators::Block& block, int count) {
   const std::vector<rig::SensorModel> models(static_cast<std::size_t>(block.sensor_count()),
                                              rig::SensorModel::kAdxl203);
   rig::SensorBoardModel board(block, models);
@@ -100,7 +100,7 @@ std::vector<std::vector<std::uint8_t>> board_frames(const Block& block, int coun
 }
 
 void BM_PipelineLatencyVsPtyFloor(benchmark::State& state) {
-  const Block block = make_preset("n4-octa");
+  const estimators::Block block = estimators::make_preset("n4-octa");
   const std::vector<rig::SensorModel> models(static_cast<std::size_t>(block.sensor_count()),
                                              rig::SensorModel::kAdxl203);
   constexpr int kFrames = 1 << 16;
@@ -191,19 +191,19 @@ const char* preset_of(std::int64_t channels) { return channels == 6 ? "n6-cone" 
 constexpr double kSigma_mps2 = 0.01;
 
 void BM_EstimatorBankUpdate(benchmark::State& state) {
-  const Block block = make_preset(preset_of(state.range(0)));
-  const ChannelNoise noise = ChannelNoise::white(block.channel_count(), kSigma_mps2 * kSigma_mps2);
-  EstimatorBank bank(block, noise);
+  const estimators::Block block = estimators::make_preset(preset_of(state.range(0)));
+  const estimators::ChannelNoise noise = estimators::ChannelNoise::white(block.channel_count(), kSigma_mps2 * kSigma_mps2);
+  estimators::EstimatorBank bank(block, noise);
   std::mt19937_64 rng(0x5eed);
   std::normal_distribution<double> z(0.0, kSigma_mps2);
   const Vec3 f_inB(0.4, -0.9, 9.7);
-  std::vector<Measurement> samples(256);
-  for (Measurement& m : samples) {
+  std::vector<estimators::Measurement> samples(256);
+  for (estimators::Measurement& m : samples) {
     m.y = block.N() * f_inB;
     for (int i = 0; i < m.y.size(); ++i) m.y(i) += z(rng);
     m.mask = block.all_channels();
   }
-  BankResult out;
+  estimators::BankResult out;
   std::size_t k = 0;
   for (auto _ : state) {
     bank.update(samples[k++ & 255U], 0.01, out);
@@ -214,11 +214,11 @@ void BM_EstimatorBankUpdate(benchmark::State& state) {
 BENCHMARK(BM_EstimatorBankUpdate)->Arg(6)->Arg(8)->Unit(benchmark::kNanosecond);
 
 void BM_EstimatorBankConstructionWithNetTraining(benchmark::State& state) {
-  const Block block = make_preset(preset_of(state.range(0)));
-  const ChannelNoise noise = ChannelNoise::white(block.channel_count(), kSigma_mps2 * kSigma_mps2);
+  const estimators::Block block = estimators::make_preset(preset_of(state.range(0)));
+  const estimators::ChannelNoise noise = estimators::ChannelNoise::white(block.channel_count(), kSigma_mps2 * kSigma_mps2);
   int epochs = 0;
   for (auto _ : state) {
-    EstimatorBank bank(block, noise);
+    estimators::EstimatorBank bank(block, noise);
     epochs = bank.net_training_report()->epochs;
     benchmark::DoNotOptimize(bank);
   }

@@ -16,7 +16,7 @@
 #include "redlab/estimators/study.hpp"
 #include "redlab/rig/study_file.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 StudyDefinition bench_study() {
@@ -62,6 +62,6 @@ void BM_BankOnly(benchmark::State& state) {
 BENCHMARK(BM_BankOnly)->UseRealTime();
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators
 
 BENCHMARK_MAIN();

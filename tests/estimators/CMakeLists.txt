@@ -1,3 +1,6 @@
+redlab_add_test(test_estimators_number_text
+  SOURCES test_number_text.cpp
+  LIBS redlab::estimators)
 redlab_add_test(test_estimators_geometry
   SOURCES test_block.cpp test_presets.cpp
   LIBS redlab::estimators)

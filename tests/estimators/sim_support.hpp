@@ -42,7 +42,7 @@ inline MatNN exponential_correlation_covariance(const VecN& sd_mps2, double rho)
 class ChannelSimulator {
  public:
   /// Throws std::invalid_argument if R is not n×n positive definite for the block's n channels.
-  ChannelSimulator(const Block& block, const MatNN& R, std::uint64_t seed)
+  ChannelSimulator(const estimators::Block& block, const MatNN& R, std::uint64_t seed)
       : N_(block.N()), rng_(seed) {
     const auto n = N_.rows();
     if (R.rows() != n || R.cols() != n) {
@@ -140,16 +140,16 @@ struct MonteCarloResult {
   long rejected{0};
   Mat3 last_P_inB = Mat3::Zero();  ///< covariance reported with the last valid estimate ((m/s²)²)
 };
-inline MonteCarloResult run_static_monte_carlo(Estimator& estimator, ChannelSimulator& sim,
-                                               const Vec3& f_true_inB, ChannelMask mask,
+inline MonteCarloResult run_static_monte_carlo(estimators::Estimator& estimator, ChannelSimulator& sim,
+                                               const Vec3& f_true_inB, estimators::ChannelMask mask,
                                                int samples) {
   MonteCarloResult r;
-  Measurement m;
+  estimators::Measurement m;
   m.mask = mask;
-  Estimate est;
+  estimators::Estimate est;
   for (int k = 0; k < samples; ++k) {
     m.y = sim.readings(f_true_inB);
-    if (estimator.update(m, 0.01, est) != Status::kOk || !est.valid) {
+    if (estimator.update(m, 0.01, est) != estimators::Status::kOk || !est.valid) {
       ++r.rejected;
       continue;
     }
@@ -167,85 +167,85 @@ inline MonteCarloResult run_static_monte_carlo(Estimator& estimator, ChannelSimu
 
 /// Four single-axis channels: x, y, (x+y)/√2 and z. Channels 0, 1, 2 are coplanar, so a mask of
 /// just those has three working channels and still does not span 3D.
-inline Block coplanar_triple_block() {
+inline estimators::Block coplanar_triple_block() {
   const double h = std::sqrt(0.5);
-  std::vector<Sensor> sensors;
+  std::vector<estimators::Sensor> sensors;
   for (int c = 0; c < 4; ++c) {
-    sensors.push_back(Sensor{"S" + std::to_string(c + 1), SensorKind::kSingleAxis, {c}});
+    sensors.push_back(estimators::Sensor{"S" + std::to_string(c + 1), estimators::SensorKind::kSingleAxis, {c}});
   }
-  return Block("coplanar-triple", {Vec3::UnitX(), Vec3::UnitY(), Vec3(h, h, 0.0), Vec3::UnitZ()},
+  return estimators::Block("coplanar-triple", {Vec3::UnitX(), Vec3::UnitY(), Vec3(h, h, 0.0), Vec3::UnitZ()},
                sensors);
 }
 
 /// Checks, on an estimator built for coplanar_triple_block(), that masks not spanning 3D give
 /// kNotObservable and emit nothing, that bad readings give kBadInput and emit nothing, that
 /// masked-out channels are ignored, and that the estimator recovers when the mask is restored.
-inline void expect_rejects_unobservable_masks_and_bad_input(Estimator& e) {
-  const Block block = coplanar_triple_block();
+inline void expect_rejects_unobservable_masks_and_bad_input(estimators::Estimator& e) {
+  const estimators::Block block = coplanar_triple_block();
   const Vec3 f_inB(0.5, -1.0, 9.8);
   const VecN y_clean = block.N() * f_inB;
   const Vec3 sentinel_f(111.0, 222.0, 333.0);
   const auto fresh_estimate = [&] {
-    Estimate out;
+    estimators::Estimate out;
     out.f_inB = sentinel_f;
     out.P_inB = Mat3::Identity() * 7.0;
     out.valid = true;
     out.has_covariance = true;
     return out;
   };
-  const auto expect_nothing_emitted = [&](const Estimate& out) {
+  const auto expect_nothing_emitted = [&](const estimators::Estimate& out) {
     EXPECT_FALSE(out.valid);
     EXPECT_FALSE(out.has_covariance);
     EXPECT_EQ(out.f_inB, sentinel_f);
     EXPECT_EQ(out.P_inB, Mat3::Identity() * 7.0);
   };
-  Measurement m;
+  estimators::Measurement m;
   m.y = y_clean;
 
-  const ChannelMask coplanar(0b0111U);
-  const ChannelMask two(0b0011U);
-  const ChannelMask none(0U);
-  for (ChannelMask bad : {coplanar, two, none}) {
+  const estimators::ChannelMask coplanar(0b0111U);
+  const estimators::ChannelMask two(0b0011U);
+  const estimators::ChannelMask none(0U);
+  for (estimators::ChannelMask bad : {coplanar, two, none}) {
     SCOPED_TRACE("mask bits " + std::to_string(bad.bits()));
-    EXPECT_EQ(e.set_mask(bad), Status::kNotObservable);
+    EXPECT_EQ(e.set_mask(bad), estimators::Status::kNotObservable);
     e.reset();
     m.mask = bad;
-    Estimate out = fresh_estimate();
-    EXPECT_EQ(e.update(m, 0.01, out), Status::kNotObservable);
+    estimators::Estimate out = fresh_estimate();
+    EXPECT_EQ(e.update(m, 0.01, out), estimators::Status::kNotObservable);
     expect_nothing_emitted(out);
   }
 
-  ASSERT_EQ(e.set_mask(block.all_channels()), Status::kOk);
+  ASSERT_EQ(e.set_mask(block.all_channels()), estimators::Status::kOk);
   e.reset();
   m.mask = block.all_channels();
-  Estimate out = fresh_estimate();
-  ASSERT_EQ(e.update(m, 0.01, out), Status::kOk);
+  estimators::Estimate out = fresh_estimate();
+  ASSERT_EQ(e.update(m, 0.01, out), estimators::Status::kOk);
   EXPECT_TRUE(out.valid);
   // Noise-free readings: any of the estimators must return the truth to rounding.
   EXPECT_LT((out.f_inB - f_inB).norm(), 1e-9);
 
   for (double bad_value : {std::numeric_limits<double>::quiet_NaN(),
                            std::numeric_limits<double>::infinity()}) {
-    Measurement bad = m;
+    estimators::Measurement bad = m;
     bad.y(3) = bad_value;
-    Estimate o = fresh_estimate();
-    EXPECT_EQ(e.update(bad, 0.01, o), Status::kBadInput);
+    estimators::Estimate o = fresh_estimate();
+    EXPECT_EQ(e.update(bad, 0.01, o), estimators::Status::kBadInput);
     expect_nothing_emitted(o);
   }
-  Measurement short_y = m;
+  estimators::Measurement short_y = m;
   short_y.y.conservativeResize(3);
-  Estimate o = fresh_estimate();
-  EXPECT_EQ(e.update(short_y, 0.01, o), Status::kBadInput);
+  estimators::Estimate o = fresh_estimate();
+  EXPECT_EQ(e.update(short_y, 0.01, o), estimators::Status::kBadInput);
   expect_nothing_emitted(o);
 
   // Channel 2 masked out: a NaN there must be ignored ({x, y, z} still spans 3D).
-  const ChannelMask without_2(0b1011U);
-  ASSERT_EQ(e.set_mask(without_2), Status::kOk);
-  Measurement nan_in_failed = m;
+  const estimators::ChannelMask without_2(0b1011U);
+  ASSERT_EQ(e.set_mask(without_2), estimators::Status::kOk);
+  estimators::Measurement nan_in_failed = m;
   nan_in_failed.y(2) = std::numeric_limits<double>::quiet_NaN();
   nan_in_failed.mask = without_2;
-  Estimate good = fresh_estimate();
-  EXPECT_EQ(e.update(nan_in_failed, 0.01, good), Status::kOk);
+  estimators::Estimate good = fresh_estimate();
+  EXPECT_EQ(e.update(nan_in_failed, 0.01, good), estimators::Status::kOk);
   EXPECT_TRUE(good.valid);
   EXPECT_LT((good.f_inB - f_inB).norm(), 1e-9);
 }
@@ -301,7 +301,7 @@ inline const std::vector<MaskCase>& consistency_cases() {
   return cases;
 }
 /// The mask of a case for its block.
-inline ChannelMask mask_of(const Block& block, const MaskCase& c) {
+inline estimators::ChannelMask mask_of(const estimators::Block& block, const MaskCase& c) {
   if (c.failed_sensor < 0) {
     return block.all_channels();
   }

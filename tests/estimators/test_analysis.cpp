@@ -17,7 +17,7 @@
 #include "redlab/estimators/block.hpp"
 #include "redlab/estimators/stats.hpp"
 
-namespace redlab::analysis {
+namespace redlab::estimators::analysis {
 namespace {
 
 constexpr double kExact = 1e-12;
@@ -46,9 +46,9 @@ TEST(AnalysisN4Octa, EachComponentIs0375DWithAllWorking) {
   const LsAccuracy acc = ls_accuracy(make_preset("n4-octa"), make_preset("n4-octa").all_channels());
   ASSERT_TRUE(acc.observable);
   for (int c = 0; c < 3; ++c) {
-    EXPECT_NEAR(acc.covariance->variance_inD(c), 0.375, kExact) << "component " << c;
+    EXPECT_NEAR(acc.covariance->variance_D(c), 0.375, kExact) << "component " << c;
   }
-  EXPECT_NEAR(acc.covariance->trace_inD, 1.125, kExact);
+  EXPECT_NEAR(acc.covariance->trace_D, 1.125, kExact);
 }
 
 // Computed: with any one sensor failed the trace is 1.575 D, so the MEAN component variance is
@@ -60,10 +60,10 @@ TEST(AnalysisN4Octa, OneFailureGivesMeanComponentVariance0525DWithXYSpread) {
   const double kXYSpread = 3.0 * std::sqrt(3.0) / 80.0;  // 0.0650 D: x, y are 0.4600 / 0.5900 D
   for (int s = 0; s < b.sensor_count(); ++s) {
     const Covariance c = cov_of(single(b, s));
-    EXPECT_NEAR(c.trace_inD / 3.0, 0.525, kExact) << "sensor " << s + 1;
-    EXPECT_NEAR(c.variance_inD.z(), 0.525, kExact) << "sensor " << s + 1;
-    EXPECT_NEAR(std::min(c.variance_inD.x(), c.variance_inD.y()), 0.525 - kXYSpread, kExact) << "sensor " << s + 1;
-    EXPECT_NEAR(std::max(c.variance_inD.x(), c.variance_inD.y()), 0.525 + kXYSpread, kExact) << "sensor " << s + 1;
+    EXPECT_NEAR(c.trace_D / 3.0, 0.525, kExact) << "sensor " << s + 1;
+    EXPECT_NEAR(c.variance_D.z(), 0.525, kExact) << "sensor " << s + 1;
+    EXPECT_NEAR(std::min(c.variance_D.x(), c.variance_D.y()), 0.525 - kXYSpread, kExact) << "sensor " << s + 1;
+    EXPECT_NEAR(std::max(c.variance_D.x(), c.variance_D.y()), 0.525 + kXYSpread, kExact) << "sensor " << s + 1;
   }
 }
 
@@ -78,19 +78,19 @@ TEST(AnalysisN4Octa, TwoFailuresKeepZWithin075To1DAndAdjacentPairsAllComponents)
   const FailureSummary& two = fa.summary[2];
   ASSERT_EQ(two.cases, 6);
   ASSERT_EQ(two.observable_cases, 6);
-  EXPECT_NEAR(two.z_variance_inD->min, 0.75, kExact);
-  EXPECT_NEAR(two.z_variance_inD->max, 1.0, kExact);
+  EXPECT_NEAR(two.z_variance_D->min, 0.75, kExact);
+  EXPECT_NEAR(two.z_variance_D->max, 1.0, kExact);
   for (const FailureCase& fc : cases_with(fa, 2)) {
     const Covariance c = cov_of(fc);
     const bool opposite = fc.failed_sensors[1] - fc.failed_sensors[0] == 2;
     if (opposite) {
-      EXPECT_NEAR(c.variance_inD.head<2>().minCoeff(), 1.0 - std::sqrt(3.0) / 4.0, kExact);
-      EXPECT_NEAR(c.variance_inD.head<2>().maxCoeff(), 1.0 + std::sqrt(3.0) / 4.0, kExact);
+      EXPECT_NEAR(c.variance_D.head<2>().minCoeff(), 1.0 - std::sqrt(3.0) / 4.0, kExact);
+      EXPECT_NEAR(c.variance_D.head<2>().maxCoeff(), 1.0 + std::sqrt(3.0) / 4.0, kExact);
     } else {
-      EXPECT_GE(c.variance_inD.minCoeff(), 0.75 - kExact);
-      EXPECT_LE(c.variance_inD.maxCoeff(), 1.0 + kExact);
+      EXPECT_GE(c.variance_D.minCoeff(), 0.75 - kExact);
+      EXPECT_LE(c.variance_D.maxCoeff(), 1.0 + kExact);
     }
-    EXPECT_NEAR(c.trace_inD, 2.75, kExact);
+    EXPECT_NEAR(c.trace_D, 2.75, kExact);
   }
 }
 
@@ -101,21 +101,21 @@ TEST(AnalysisN4Octa, AlphaSweepFindsTheOptimumAt45Deg) {
   EXPECT_EQ(sw.points.back().alpha_deg, 90.0);
   ASSERT_TRUE(sw.optimum_deg.has_value());
   EXPECT_EQ(*sw.optimum_deg, 45.0);
-  EXPECT_NEAR(*sw.minimum_trace_inD, 1.125, kExact);
+  EXPECT_NEAR(*sw.minimum_trace_D, 1.125, kExact);
   // The all-working and the worst single-failure trace are both smallest at 45°.
   const auto worst_min = std::min_element(sw.points.begin(), sw.points.end(), [](const auto& a, const auto& b) {
-    return *a.worst_single_failure_trace_inD < *b.worst_single_failure_trace_inD;
+    return *a.worst_single_failure_trace_D < *b.worst_single_failure_trace_D;
   });
   EXPECT_EQ(worst_min->alpha_deg, 45.0);
-  EXPECT_NEAR(*worst_min->worst_single_failure_trace_inD, 1.575, kExact);
+  EXPECT_NEAR(*worst_min->worst_single_failure_trace_D, 1.575, kExact);
 }
 
 TEST(AnalysisN4Octa, AlphaAndItsMirrorHaveTheSameCovarianceSpectrumSoTheSweepStopsAt90) {
   for (const double alpha : {7.0, 30.0, 61.0, 89.0}) {
     const Block a = make_preset("n4-octa:" + std::to_string(alpha));
     const Block mirror = make_preset("n4-octa:" + std::to_string(180.0 - alpha));
-    const Mat3 Pa = ls_accuracy(a, a.all_channels()).covariance->P_inD;
-    const Mat3 Pm = ls_accuracy(mirror, mirror.all_channels()).covariance->P_inD;
+    const Mat3 Pa = ls_accuracy(a, a.all_channels()).covariance->P_D;
+    const Mat3 Pm = ls_accuracy(mirror, mirror.all_channels()).covariance->P_D;
     const Vec3 ea = Eigen::SelfAdjointEigenSolver<Mat3>(Pa).eigenvalues();
     const Vec3 em = Eigen::SelfAdjointEigenSolver<Mat3>(Pm).eigenvalues();
     EXPECT_TRUE(ea.isApprox(em, kExact)) << "alpha " << alpha << ": " << ea.transpose() << " vs " << em.transpose();
@@ -143,23 +143,23 @@ void expect_six_cone_figures(const Block& b, double tol) {
   opt.max_failures = 2;
   const FailureAnalysis fa = analyze_failures(b, opt);
   ASSERT_EQ(fa.cases.size(), 1U + 6U + 15U);
-  EXPECT_NEAR(cov_of(fa.cases[0]).trace_inD, 1.5, tol);
+  EXPECT_NEAR(cov_of(fa.cases[0]).trace_D, 1.5, tol);
   for (int c = 0; c < 3; ++c) {
-    EXPECT_NEAR(cov_of(fa.cases[0]).variance_inD(c), 0.5, tol);
+    EXPECT_NEAR(cov_of(fa.cases[0]).variance_D(c), 0.5, tol);
   }
   const FailureSummary& one = fa.summary[1];
-  EXPECT_NEAR(one.trace_inD->min, 2.0, tol);
-  EXPECT_NEAR(one.trace_inD->max, 2.0, tol);
-  const double x_lo = std::min(one.x_variance_inD->min, one.y_variance_inD->min);
-  const double x_hi = std::max(one.x_variance_inD->max, one.y_variance_inD->max);
+  EXPECT_NEAR(one.trace_D->min, 2.0, tol);
+  EXPECT_NEAR(one.trace_D->max, 2.0, tol);
+  const double x_lo = std::min(one.x_variance_D->min, one.y_variance_D->min);
+  const double x_hi = std::max(one.x_variance_D->max, one.y_variance_D->max);
   EXPECT_NEAR(x_lo, 0.5, tol);
   EXPECT_NEAR(x_hi, 5.0 / 6.0, tol);  // the brief's 0.83 D
-  EXPECT_NEAR(one.z_variance_inD->min, 2.0 / 3.0, tol);
-  EXPECT_NEAR(one.z_variance_inD->max, 2.0 / 3.0, tol);
+  EXPECT_NEAR(one.z_variance_D->min, 2.0 / 3.0, tol);
+  EXPECT_NEAR(one.z_variance_D->max, 2.0 / 3.0, tol);
   const FailureSummary& two = fa.summary[2];
   EXPECT_EQ(two.observable_cases, 15);
-  EXPECT_NEAR(two.trace_inD->min, 2.5, tol);
-  EXPECT_NEAR(two.trace_inD->max, 4.1, tol);
+  EXPECT_NEAR(two.trace_D->min, 2.5, tol);
+  EXPECT_NEAR(two.trace_D->max, 4.1, tol);
 }
 
 TEST(AnalysisSixCone, TraceIs15And2And25To41DForZeroOneTwoFailures) { expect_six_cone_figures(make_preset("cone:6"), kExact); }
@@ -170,9 +170,9 @@ TEST(AnalysisSixCone, PrintedMatrixN6GivesTheSameFiguresWithinItsRounding) {
 
 TEST(AnalysisSixCone, AdjacentPairIsTheWorstAndEverySecondPairTheBest) {
   const Block b = make_preset("cone:6");
-  EXPECT_NEAR(cov_of(analyze_failure_set(b, {0, 1})).trace_inD, 4.1, kExact);
-  EXPECT_NEAR(cov_of(analyze_failure_set(b, {0, 2})).trace_inD, 2.5, kExact);
-  EXPECT_NEAR(cov_of(analyze_failure_set(b, {0, 3})).trace_inD, 2.75, kExact);
+  EXPECT_NEAR(cov_of(analyze_failure_set(b, {0, 1})).trace_D, 4.1, kExact);
+  EXPECT_NEAR(cov_of(analyze_failure_set(b, {0, 2})).trace_D, 2.5, kExact);
+  EXPECT_NEAR(cov_of(analyze_failure_set(b, {0, 3})).trace_D, 2.75, kExact);
 }
 
 // ------------------------------------------------------------------ rank and unobservable cases
@@ -196,7 +196,7 @@ TEST(AnalysisRank, TriadWithAnyFailureIsNotObservableAndCarriesNoNumbers) {
   for (std::size_t i = 1; i < fa.cases.size(); ++i) {
     expect_not_observable(fa.cases[i], 3 - static_cast<int>(fa.cases[i].failed_sensors.size()));
   }
-  EXPECT_FALSE(fa.summary[1].trace_inD.has_value());
+  EXPECT_FALSE(fa.summary[1].trace_D.has_value());
   EXPECT_EQ(fa.summary[1].observable_cases, 0);
 }
 
@@ -240,8 +240,8 @@ TEST(AnalysisRank, NearlyCoplanarAxesAreDecidedBySingularValuesNotDeterminant) {
   const Block tilted = block_with_tilt(1e-4);
   const FailureCase fc = analyze_failure_set(tilted, {3});
   ASSERT_TRUE(fc.accuracy.observable);
-  EXPECT_GT(cov_of(fc).variance_inD.z(), 1e7);
-  EXPECT_TRUE(std::isfinite(cov_of(fc).variance_inD.z()));
+  EXPECT_GT(cov_of(fc).variance_D.z(), 1e7);
+  EXPECT_TRUE(std::isfinite(cov_of(fc).variance_D.z()));
 }
 
 TEST(AnalysisRank, CovarianceAgreesWithASolveOfTheNormalEquations) {
@@ -257,10 +257,10 @@ TEST(AnalysisRank, CovarianceAgreesWithASolveOfTheNormalEquations) {
   }
   const Mat3 normal = N_w.transpose() * N_w;
   const Mat3 P = normal.ldlt().solve(Mat3::Identity());
-  EXPECT_TRUE(acc.covariance->P_inD.isApprox(P, 1e-12));
+  EXPECT_TRUE(acc.covariance->P_D.isApprox(P, 1e-12));
   const Eigen::SelfAdjointEigenSolver<Mat3> eig(P);
-  EXPECT_NEAR(acc.covariance->max_eigenvalue_inD, eig.eigenvalues().maxCoeff(), 1e-12);
-  EXPECT_NEAR(acc.covariance->trace_inD, P.trace(), 1e-12);
+  EXPECT_NEAR(acc.covariance->max_eigenvalue_D, eig.eigenvalues().maxCoeff(), 1e-12);
+  EXPECT_NEAR(acc.covariance->trace_D, P.trace(), 1e-12);
 }
 
 // ------------------------------------------------------------------ detection
@@ -305,7 +305,7 @@ TEST(AnalysisRotation, SweepPointMatchesTheStaticallyRotatedPreset) {
   ASSERT_EQ(sw.points.size(), 360U);
   const Block turned = make_preset("cone:6:30");
   const FailureCase fc = single(turned, 0);
-  EXPECT_NEAR(*sw.points[30].I_inD2, equalisation_functional(cov_of(fc).variance_inD), kExact);
+  EXPECT_NEAR(*sw.points[30].I_D2, equalisation_functional(cov_of(fc).variance_D), kExact);
 }
 
 // Our convention: sensor k of cone:N at azimuth 360°(k−1)/N, rotation counter-clockwise about
@@ -318,7 +318,7 @@ TEST(AnalysisRotation, FirstSensorFailedIsEqualisedAt45DegForFourFiveAndSixSenso
     const RotationSweep sw = sweep_rotation(make_preset(spec), 0, 1.0);
     ASSERT_TRUE(sw.optimum_deg.has_value()) << spec;
     EXPECT_EQ(*sw.optimum_deg, 45.0) << spec;
-    EXPECT_LT(*sw.minimum_I_inD2, kExact) << spec;
+    EXPECT_LT(*sw.minimum_I_D2, kExact) << spec;
   }
 }
 
@@ -339,23 +339,23 @@ TEST(AnalysisRotation, SumOverSingleFailuresIsConstantForFiveAndSixButNotFourSen
   const RotationSweep five = sweep_rotation(make_preset("cone:5"), 0, 1.0);
   const RotationSweep six = sweep_rotation(make_preset("cone:6"), 0, 1.0);
   const RotationSweep four = sweep_rotation(make_preset("cone:4"), 0, 1.0);
-  ASSERT_TRUE(five.sum_I_inD2 && six.sum_I_inD2 && four.sum_I_inD2);
-  EXPECT_NEAR(five.sum_I_inD2->max - five.sum_I_inD2->min, 0.0, kExact);
-  EXPECT_NEAR(five.sum_I_inD2->min, 0.45, kExact);
-  EXPECT_NEAR(six.sum_I_inD2->max - six.sum_I_inD2->min, 0.0, kExact);
-  EXPECT_NEAR(six.sum_I_inD2->min, 1.0 / 6.0, kExact);
-  EXPECT_NEAR(four.sum_I_inD2->min, 0.0, kExact);
-  EXPECT_NEAR(four.sum_I_inD2->max, 4.5, kExact);
+  ASSERT_TRUE(five.sum_I_D2 && six.sum_I_D2 && four.sum_I_D2);
+  EXPECT_NEAR(five.sum_I_D2->max - five.sum_I_D2->min, 0.0, kExact);
+  EXPECT_NEAR(five.sum_I_D2->min, 0.45, kExact);
+  EXPECT_NEAR(six.sum_I_D2->max - six.sum_I_D2->min, 0.0, kExact);
+  EXPECT_NEAR(six.sum_I_D2->min, 1.0 / 6.0, kExact);
+  EXPECT_NEAR(four.sum_I_D2->min, 0.0, kExact);
+  EXPECT_NEAR(four.sum_I_D2->max, 4.5, kExact);
 }
 
 TEST(AnalysisRotation, TriadWithAFailedSensorHasNoOptimum) {
   const RotationSweep sw = sweep_rotation(make_preset("triad"), 2, 10.0);
   EXPECT_EQ(sw.points.size(), 36U);
   EXPECT_FALSE(sw.optimum_deg.has_value());
-  EXPECT_FALSE(sw.sum_I_inD2.has_value());
+  EXPECT_FALSE(sw.sum_I_D2.has_value());
   for (const RotationPoint& p : sw.points) {
-    EXPECT_FALSE(p.I_inD2.has_value());
-    EXPECT_FALSE(p.variance_inD.has_value());
+    EXPECT_FALSE(p.I_D2.has_value());
+    EXPECT_FALSE(p.variance_D.has_value());
   }
 }
 
@@ -473,4 +473,4 @@ TEST(AnalysisFailures, DualAxisFailureRemovesBothChannels) {
 }
 
 }  // namespace
-}  // namespace redlab::analysis
+}  // namespace redlab::estimators::analysis

@@ -8,7 +8,7 @@
 #include "redlab/estimators/no_redundancy.hpp"
 #include "sim_support.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 using test::ChannelSimulator;
@@ -162,4 +162,4 @@ INSTANTIATE_TEST_SUITE_P(Presets, BayesianMonteCarlo,
                          ::testing::ValuesIn(test::consistency_cases()), test::mask_case_name);
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -4,7 +4,7 @@
 
 #include "redlab/estimators/block.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 std::vector<Sensor> singles(int n) {
@@ -106,4 +106,4 @@ TEST(Block, RotationAboutZPreservesZAndTurnsAzimuth) {
 }
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

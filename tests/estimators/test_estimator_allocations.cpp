@@ -15,7 +15,7 @@
 #include "redlab/estimators/no_redundancy.hpp"
 #include "sim_support.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 constexpr int kUpdates = 1000;
@@ -93,4 +93,4 @@ INSTANTIATE_TEST_SUITE_P(Presets, EstimatorAllocations, ::testing::Values("n6-co
                          });
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -13,7 +13,7 @@
 #include "redlab/estimators/estimator_bank.hpp"
 #include "sim_support.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 /// Channel noise sd of the simulated readings (m/s²), about the ADXL-203's 1 mg.
@@ -336,4 +336,4 @@ TEST(EstimatorBankAllocations, UpdateAllocatesNothingExceptOnTheSampleThatChange
 }
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -16,7 +16,7 @@
 #include "redlab/estimators/stats.hpp"
 #include "sim_support.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 /// Channel noise of 0.01 m/s² sd (the ADXL-203 order), independent and equal ((m/s²)²).
@@ -466,4 +466,4 @@ TEST(FdiDrift, SlowRampIsCaughtByCusumLongBeforeTheInstantaneousTest) {
 }
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

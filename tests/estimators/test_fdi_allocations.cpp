@@ -10,7 +10,7 @@
 #include "redlab/estimators/fdi.hpp"
 #include "sim_support.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 constexpr int kUpdates = 1000;
@@ -53,4 +53,4 @@ TEST(FdiAllocations, ThousandUpdatesThroughAlarmIsolationAndExclusionAllocateNot
 }
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -10,7 +10,7 @@
 #include "redlab/estimators/least_squares.hpp"
 #include "sim_support.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 using test::ChannelSimulator;
@@ -337,4 +337,4 @@ TEST(Kalman, RejectsInvalidOptions) {
 }
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

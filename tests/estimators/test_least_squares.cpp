@@ -7,7 +7,7 @@
 
 #include "sim_support.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 using test::ChannelSimulator;
@@ -198,4 +198,4 @@ TEST(ChannelNoise, RejectsCovariancesThatAreNotSymmetricPositiveDefinite) {
 }
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -18,7 +18,7 @@
 #include "redlab/estimators/nn_training_data.hpp"
 #include "sim_support.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 using test::ChannelSimulator;
@@ -670,4 +670,4 @@ TEST(NeuralNetEstimator, RejectsBadInputAndNetsOfTheWrongShape) {
 }
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

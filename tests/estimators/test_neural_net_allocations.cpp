@@ -8,7 +8,7 @@
 #include "redlab/estimators/neural_net.hpp"
 #include "redlab/estimators/nn_training_data.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 /// A tansig/purelin net with scaling and random weights: the values do not change the work.
@@ -48,4 +48,4 @@ TEST(NeuralNetAllocations, UpdateNeverAllocatesWithAllOrFailedChannels) {
 }
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

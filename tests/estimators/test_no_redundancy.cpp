@@ -7,7 +7,7 @@
 
 #include "sim_support.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 using test::ChannelSimulator;
@@ -145,4 +145,4 @@ INSTANTIATE_TEST_SUITE_P(Presets, NoRedundancyMonteCarlo,
                          ::testing::ValuesIn(test::consistency_cases()), test::mask_case_name);
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

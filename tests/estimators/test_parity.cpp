@@ -13,7 +13,7 @@
 #include "redlab/estimators/stats.hpp"
 #include "sim_support.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 /// Channel noise of 0.01 m/s² sd, independent and equal across channels ((m/s²)²).
@@ -225,4 +225,4 @@ TEST(FdiCapability, MinimumDetectableBiasMatchesMonteCarlo) {
 }
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -4,7 +4,7 @@
 
 #include "redlab/estimators/block.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 double polar_deg(const Vec3& a) { return std::acos(a.z()) * kRadToDeg; }
@@ -91,4 +91,4 @@ TEST(Presets, UnknownOrMalformedSpecNamesItAndListsTheForms) {
 }
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -21,7 +21,7 @@
 #include "redlab/estimators/spectrum.hpp"
 #include "redlab/estimators/stats.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 constexpr double kTwoPi = 2.0 * kPi;
@@ -472,4 +472,4 @@ TEST(ShapingFilterState, ResetToZeroStartsAtZeroAndStationaryResetNeedsOrderDraw
 }
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

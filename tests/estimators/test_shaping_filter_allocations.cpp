@@ -10,7 +10,7 @@
 #include "alloc_counter.hpp"
 #include "redlab/estimators/shaping_filter.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 TEST(ShapingFilterAllocations, StepAndStationaryResetAllocateNothingUpToMaxOrder) {
@@ -32,4 +32,4 @@ TEST(ShapingFilterAllocations, StepAndStationaryResetAllocateNothingUpToMaxOrder
 }
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

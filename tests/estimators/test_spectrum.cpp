@@ -15,7 +15,7 @@
 #include "redlab/estimators/stats.hpp"
 #include "redlab/estimators/types.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 constexpr double kTwoPi = 2.0 * kPi;
@@ -201,4 +201,4 @@ TEST(WelchPsd, RejectsBadInputsNamingThem) {
 }
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -8,7 +8,7 @@
 
 #include "redlab/estimators/stats.hpp"
 
-namespace redlab::stats {
+namespace redlab::estimators::stats {
 namespace {
 
 /// Relative accuracy promised in stats.hpp for CDFs; reference values are checked a little
@@ -158,4 +158,4 @@ TEST(Stats, DetectableNoncentralitySolvesTheMissEquation) {
 }
 
 }  // namespace
-}  // namespace redlab::stats
+}  // namespace redlab::estimators::stats

@@ -16,7 +16,7 @@
 #include "redlab/estimators/shaping_filter.hpp"
 #include "redlab/estimators/study.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 StudyDefinition base_study(const std::string& preset, double sigma) {
@@ -318,4 +318,4 @@ TEST(Study, ValidationNamesTheStudyAndTheField) {
 }
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -10,7 +10,7 @@
 
 #include "redlab/estimators/study_claims.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 namespace {
 
 /// A result with `values.size()` points of `parameter`; every estimator has variance 1, ratio 1.
@@ -137,4 +137,4 @@ TEST(StudyClaims, UnknownClaimListsTheKnownOnes) {
 }
 
 }  // namespace
-}  // namespace redlab
+}  // namespace redlab::estimators

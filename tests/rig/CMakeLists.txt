@@ -53,3 +53,7 @@ endif()
 redlab_add_test(test_rig_study_file
   SOURCES test_study_file.cpp
   LIBS redlab::rig)
+# -- runtime: components, the table's track, the Session (real ptys and loopback Modbus TCP) --
+redlab_add_test(test_rig_session
+  SOURCES test_component.cpp test_table_track.cpp test_session.cpp
+  LIBS redlab::rig)

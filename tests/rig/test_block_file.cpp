@@ -18,7 +18,7 @@ std::string error_of(const std::string& text) {
 }
 
 TEST(BlockFile, ReadsVectorsAndAnglesIntoTheSameGeometry) {
-  const Block b = parse_block_toml(R"(
+  const estimators::Block b = parse_block_toml(R"(
 name = "mixed"
 [[sensor]]
 axis = [1, 0, 0]
@@ -36,7 +36,7 @@ axis = { azimuth_deg = 0, from_z_deg = 0 }
 }
 
 TEST(BlockFile, DualAxisSensorOwnsTwoConsecutiveChannels) {
-  const Block b = parse_block_toml(R"(
+  const estimators::Block b = parse_block_toml(R"(
 [[sensor]]
 kind = "dual"
 axis_a = [1, 0, 0]
@@ -45,7 +45,7 @@ axis_b = [0, 1, 0]
 axis = [0, 0, 1]
 )", "d.toml");
   ASSERT_EQ(b.sensor_count(), 2);
-  EXPECT_EQ(b.sensor(0).kind, SensorKind::kDualAxis);
+  EXPECT_EQ(b.sensor(0).kind, estimators::SensorKind::kDualAxis);
   EXPECT_EQ(b.sensor(0).channels, (std::vector<int>{0, 1}));
   EXPECT_EQ(b.sensor(1).channels, (std::vector<int>{2}));
 }
@@ -93,14 +93,14 @@ TEST(BlockFile, SyntaxErrorsAndTyposGiveLineAndField) {
 }
 
 TEST(BlockFile, ShippedExampleFilesLoadAndMatchTheirPresets) {
-  const Block file = load_block_file(std::string(REDLAB_SOURCE_DIR) + "/rig/blocks/cone6.toml");
-  const Block preset = make_preset("cone:6");
+  const estimators::Block file = load_block_file(std::string(REDLAB_SOURCE_DIR) + "/rig/blocks/cone6.toml");
+  const estimators::Block preset = estimators::make_preset("cone:6");
   ASSERT_EQ(file.channel_count(), 6);
   for (int c = 0; c < 6; ++c) {
     EXPECT_TRUE(file.axis_inB(c).isApprox(preset.axis_inB(c), 1e-9)) << c;
   }
-  const Block adxl = load_block_file(std::string(REDLAB_SOURCE_DIR) + "/rig/blocks/adxl203-octa.toml");
-  const Block octa = make_preset("n4-octa");
+  const estimators::Block adxl = load_block_file(std::string(REDLAB_SOURCE_DIR) + "/rig/blocks/adxl203-octa.toml");
+  const estimators::Block octa = estimators::make_preset("n4-octa");
   ASSERT_EQ(adxl.channel_count(), 8);
   for (int c = 0; c < 8; ++c) {
     EXPECT_TRUE(adxl.axis_inB(c).isApprox(octa.axis_inB(c), 1e-4)) << c;
@@ -117,7 +117,7 @@ TEST(BlockFile, MissingFileAndUnknownSpecSayWhatToDo) {
   try {
     (void)resolve_block("hexapod");
     FAIL();
-  } catch (const BlockError& e) {
+  } catch (const estimators::BlockError& e) {
     EXPECT_NE(std::string(e.what()).find("n4-octa"), std::string::npos);
   }
 }

@@ -104,8 +104,8 @@ TEST(CanSampleSource, SocketQueueDropsAreCountedAndEveryLostSetIsAccountedFor) {
               kSets + 1, static_cast<unsigned long long>(c.frames),
               static_cast<unsigned long long>(c.incomplete_sets),
               static_cast<unsigned long long>(c.sets_missed),
-              static_cast<unsigned long long>(c.socket_drops));
-  EXPECT_GT(c.socket_drops, 0U) << "the queue of a few frames did not overflow";
+              static_cast<unsigned long long>(c.can_socket_drops));
+  EXPECT_GT(c.can_socket_drops, 0U) << "the queue of a few frames did not overflow";
   EXPECT_LT(c.frames, kSets + 1);
   // The first sets went into an empty queue, and so did the last one: those arrive whole.
   EXPECT_GE(c.frames, 2U);
@@ -127,7 +127,7 @@ SensorBoardConfig ideal_board() {
 
 TEST(CanSampleSource, ThePipelineEstimatesTheTruthFromSetsOnTheBusWithoutLoss) {
   REDLAB_REQUIRE_CAN_BUS("vcan0", "can_sample_source_in_uml");
-  const Block block = make_preset("n4-octa");
+  const estimators::Block block = estimators::make_preset("n4-octa");
   const std::vector<SensorModel> models(4, SensorModel::kAdxl203);
   SensorBoardModel model(block, models, ideal_board());
   LivePipeline::Config cfg(block, nominal_conversions(block, models, ideal_board()),
@@ -156,8 +156,8 @@ TEST(CanSampleSource, ThePipelineEstimatesTheTruthFromSetsOnTheBusWithoutLoss) {
   const LinkStats st = pipe.link_stats();
   EXPECT_EQ(st.sets_lost(), 0U);
   EXPECT_EQ(st.can_socket_drops, 0U);
-  const BankEstimate& ls = snap.bank[BankEstimator::kLeastSquares];
-  ASSERT_EQ(ls.status, Status::kOk);
+  const estimators::BankEstimate& ls = snap.bank[estimators::BankEstimator::kLeastSquares];
+  ASSERT_EQ(ls.status, estimators::Status::kOk);
   for (int c = 0; c < 3; ++c) {
     // One sample's error, within 5 of its own reported sd (two-sided 5.7e-7).
     EXPECT_LE(std::abs(ls.estimate.f_inB(c) - f_inB(c)), 5.0 * std::sqrt(ls.estimate.P_inB(c, c)))

@@ -18,9 +18,12 @@
 #include <cstdint>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <functional>
 #include <memory>
 #include <mutex>
+#include <stdexcept>
 #include <string>
 #include <thread>
 #include <utility>
@@ -131,19 +134,25 @@ constexpr double kPeriod_s = 0.01;
 /// The board side: a SensorBoardModel whose sample sets become wire frames.
 class Board {
  public:
-  Board(const Block& block, std::uint64_t seed, const Vec3& f_inB)
+  Board(const estimators::Block& block, std::uint64_t seed, const Vec3& f_inB)
       : models_(static_cast<std::size_t>(block.sensor_count()), SensorModel::kAdxl203),
         model_(block, models_, ideal_board(seed)),
         f_inB_(f_inB) {}
 
   const std::vector<SensorModel>& models() const { return models_; }
 
-  /// The wire bytes of set `seq` (a leading 0x00 if `first`, as a stream must start).
-  std::vector<std::uint8_t> frame(std::uint32_t seq, bool first = false) {
+  /// Sample set `seq`, as the board's ADCs read it.
+  daq::RawSample sample(std::uint32_t seq) {
     daq::RawSample s;
     EXPECT_EQ(model_.sample(f_inB_, 25.0, kPeriod_s, s), SampleStatus::kOk);
     s.seq = seq;
     s.device_time_us = static_cast<std::uint64_t>(seq) * 10'000U;
+    return s;
+  }
+
+  /// The wire bytes of set `seq` (a leading 0x00 if `first`, as a stream must start).
+  std::vector<std::uint8_t> frame(std::uint32_t seq, bool first = false) {
+    const daq::RawSample s = sample(seq);
     std::array<std::uint8_t, daq::serial::kMaxWireFrameSize> buf{};
     const daq::serial::EncodeResult r = daq::serial::encode_frame(s, daq::serial::SampleWidth::k24, buf);
     EXPECT_EQ(r.status, daq::serial::EncodeStatus::kOk);
@@ -167,6 +176,49 @@ class Board {
   std::vector<SensorModel> models_;
   SensorBoardModel model_;
   Vec3 f_inB_;
+};
+
+/// A source with no device behind it: every read() runs the test's script, which hands sets to
+/// the sink as fast as it likes (faster than any line). Owned by the pipeline's reader thread.
+class ScriptedSource final : public SampleSource {
+ public:
+  using Script = std::function<SourceStatus(daq::SampleSink)>;
+  explicit ScriptedSource(Script script) : script_(std::move(script)) {}
+
+  daq::Error open() override {
+    state_ = daq::TransportState::kOpen;
+    return {};
+  }
+  daq::Error start() override {
+    state_ = daq::TransportState::kRunning;
+    return {};
+  }
+  void stop() noexcept override {
+    if (state_ == daq::TransportState::kRunning) state_ = daq::TransportState::kOpen;
+  }
+  void close() noexcept override { state_ = daq::TransportState::kClosed; }
+  SourceStatus read(std::chrono::milliseconds, daq::SampleSink sink, std::size_t* delivered) noexcept override {
+    std::size_t n = 0;
+    auto counting = [&](const daq::RawSample& s) {
+      ++n;
+      ++counters_.frames;
+      sink(s);
+    };
+    const SourceStatus status = script_(counting);
+    if (delivered != nullptr) *delivered = n;
+    return status;
+  }
+  SourceCounters counters() const noexcept override { return counters_; }
+  daq::TransportState state() const noexcept override { return state_; }
+  const std::string& device() const noexcept override { return device_; }
+  const daq::Error& last_error() const noexcept override { return error_; }
+
+ private:
+  Script script_;
+  SourceCounters counters_{};
+  daq::TransportState state_{daq::TransportState::kClosed};
+  std::string device_{"scripted"};
+  daq::Error error_{};
 };
 
 /// A block at rest, tilted: about 1 g, off every axis (m/s²).
@@ -197,7 +249,7 @@ class LivePipelineTest : public ::testing::Test {
         .path = link_.string(), .baud = 921'600, .reopen = {10ms, 100ms}, .exclusive = true});
   }
 
-  Block block_ = make_preset("n4-octa");
+  estimators::Block block_ = estimators::make_preset("n4-octa");
   std::filesystem::path dir_;
   std::filesystem::path link_;
 };
@@ -208,7 +260,7 @@ TEST_F(LivePipelineTest, EverySetArrivesWithoutLossAndAllSixEstimatesMatchTheTru
   LivePipeline::Config cfg = config(board);
   // The callback runs on the processing thread; the vectors are read after stop() joined it.
   std::vector<std::uint32_t> seqs;
-  std::vector<BankResult> results;
+  std::vector<estimators::BankResult> results;
   seqs.reserve(1000);
   results.reserve(1000);
   cfg.on_snapshot = [&](const PipelineSnapshot& s) {
@@ -250,12 +302,12 @@ TEST_F(LivePipelineTest, EverySetArrivesWithoutLossAndAllSixEstimatesMatchTheTru
   // 1000 × 3 errors lies within 5 sd unless something is wrong (two-sided 5.7e-7 per check,
   // 0.2 % for all 3000 of one estimator). The Kalman filter averages and is checked against the
   // LS sd; the net, a fitted regression, against 5 LS sd plus its fit error 4·σ_LS·√(9/400).
-  const Mat3 P_ls = results.back()[BankEstimator::kLeastSquares].estimate.P_inB;
+  const Mat3 P_ls = results.back()[estimators::BankEstimator::kLeastSquares].estimate.P_inB;
   for (std::size_t k = 0; k < results.size(); ++k) {
-    const BankResult& r = results[k];
+    const estimators::BankResult& r = results[k];
     ASSERT_EQ(r.mask, block_.all_channels()) << "set " << k << ": a sensor was excluded on clean data";
-    for (const BankEstimate& e : r.estimators) {
-      ASSERT_EQ(e.status, Status::kOk) << e.name << " at set " << k;
+    for (const estimators::BankEstimate& e : r.estimators) {
+      ASSERT_EQ(e.status, estimators::Status::kOk) << e.name << " at set " << k;
       const Vec3 err = e.estimate.f_inB - kTruth_inB;
       for (int c = 0; c < 3; ++c) {
         const double sd_ls = std::sqrt(P_ls(c, c));
@@ -358,7 +410,7 @@ TEST_F(LivePipelineTest, SlowAndGreedyConsumersNeitherSlowAcquisitionNorSeeTornS
       }
     }
     return s.link.sets_processed >= s.index && s.index >= 1 &&
-           s.bank[BankEstimator::kLeastSquares].estimate.valid;
+           s.bank[estimators::BankEstimator::kLeastSquares].estimate.valid;
   };
   std::thread greedy([&] {  // copies as fast as it can
     PipelineSnapshot s;
@@ -512,6 +564,160 @@ TEST_F(LivePipelineTest, ANewCalibrationTakesEffectFromTheNextSet) {
                std::invalid_argument);
 }
 
+TEST_F(LivePipelineTest, StopDrainsEverySetTheReaderQueuedAndARestartSeesNoneOfThem) {
+  Board board(block_, 19, kTruth_inB);
+  LivePipeline::Config cfg = config(board);
+  // (run, seq) of every snapshot; `run` is written only while the pipeline is stopped, and the
+  // vector is read only after stop() joined the processing thread.
+  int run = 1;
+  std::vector<std::pair<int, std::uint32_t>> seen;
+  seen.reserve(100);
+  cfg.on_snapshot = [&](const PipelineSnapshot& s) { seen.emplace_back(run, s.raw.seq); };
+
+  // The script runs on the reader thread. Run 1: sets 0..9; then, once the test asks for it, a
+  // read that parks until the test calls stop(), and inside it (stop() is joining the reader)
+  // set 10, and once the processing thread has emptied the ring again (and, with the stop flag
+  // set, could think it is done), sets 11..40 in one burst: sets in flight when stop() was
+  // called. Run 2: sets 100..104.
+  std::atomic<bool> park{false};
+  std::atomic<bool> parked{false};
+  std::atomic<bool> stopping{false};
+  LivePipeline* pipe_ptr = nullptr;
+  int reads = 0;
+  auto script = [&](daq::SampleSink sink) {
+    ++reads;
+    if (run == 1) {
+      if (reads == 1) {
+        for (std::uint32_t q = 0; q < 10; ++q) sink(board.sample(q));
+        return SourceStatus::kOk;
+      }
+      if (!park.load() || parked.load()) {
+        std::this_thread::sleep_for(1ms);
+        return SourceStatus::kTimeout;
+      }
+      parked.store(true);
+      EXPECT_TRUE(wait_for([&] { return stopping.load(); }));
+      std::this_thread::sleep_for(50ms);  // stop() has set its flag and is joining this thread
+      sink(board.sample(10));
+      EXPECT_TRUE(wait_for([&] { return pipe_ptr->link_stats().sets_processed == 11; }));
+      std::this_thread::sleep_for(50ms);  // the processing thread has seen the empty ring
+      for (std::uint32_t q = 11; q <= 40; ++q) sink(board.sample(q));
+      return SourceStatus::kOk;
+    }
+    if (reads == 1) {
+      for (std::uint32_t q = 100; q < 105; ++q) sink(board.sample(q));
+      return SourceStatus::kOk;
+    }
+    std::this_thread::sleep_for(1ms);
+    return SourceStatus::kTimeout;
+  };
+  LivePipeline pipe(std::move(cfg), std::make_unique<ScriptedSource>(script));
+  pipe_ptr = &pipe;
+  ASSERT_TRUE(pipe.start().ok()) << pipe.error();
+  ASSERT_TRUE(wait_for([&] { return pipe.link_stats().sets_processed == 10; }));
+  park.store(true);
+  ASSERT_TRUE(wait_for([&] { return parked.load(); }));
+  stopping.store(true);
+  pipe.stop();
+
+  LinkStats st = pipe.link_stats();
+  EXPECT_EQ(st.frames, 41U);
+  EXPECT_EQ(st.queue_overflows + st.sets_rejected, 0U);
+  EXPECT_EQ(st.sets_processed, st.frames - st.queue_overflows - st.sets_rejected)
+      << "stop() returned with sets still queued";
+  EXPECT_EQ(seen.size(), 41U);
+
+  run = 2;
+  reads = 0;
+  ASSERT_TRUE(pipe.start().ok()) << pipe.error();
+  ASSERT_TRUE(wait_for([&] { return pipe.link_stats().frames == 46; }));
+  ASSERT_TRUE(wait_for([&] { return pipe.link_stats().sets_processed >= 46; }));
+  pipe.stop();
+  st = pipe.link_stats();
+  EXPECT_EQ(st.sets_processed, st.frames - st.queue_overflows - st.sets_rejected);
+  std::vector<std::uint32_t> second_run;
+  for (const auto& [r, seq] : seen) {
+    if (r == 2) second_run.push_back(seq);
+  }
+  EXPECT_EQ(second_run, (std::vector<std::uint32_t>{100, 101, 102, 103, 104}))
+      << "the restarted pipeline processed sets queued before the stop";
+}
+
+TEST_F(LivePipelineTest, SetsArrivingAfterTheCallbackThrewAreCountedAsDiscarded) {
+  Board board(block_, 21, kTruth_inB);
+  LivePipeline::Config cfg = config(board);
+  int calls = 0;
+  cfg.on_snapshot = [&](const PipelineSnapshot&) {
+    if (++calls == 3) throw std::runtime_error("recorder disk full");
+  };
+  std::uint32_t next = 0;
+  auto script = [&](daq::SampleSink sink) {  // 5 sets per read, 40 in all
+    if (next >= 40) {
+      std::this_thread::sleep_for(1ms);
+      return SourceStatus::kTimeout;
+    }
+    for (int k = 0; k < 5; ++k) sink(board.sample(next++));
+    return SourceStatus::kOk;
+  };
+  LivePipeline pipe(std::move(cfg), std::make_unique<ScriptedSource>(script));
+  ASSERT_TRUE(pipe.start().ok()) << pipe.error();
+  ASSERT_TRUE(wait_for([&] { return pipe.link_stats().frames == 40; }));
+  pipe.stop();
+  EXPECT_EQ(pipe.state(), PipelineState::kFailed);
+  EXPECT_NE(pipe.error().find("recorder disk full"), std::string::npos) << pipe.error();
+  const LinkStats st = pipe.link_stats();
+  EXPECT_EQ(st.sets_processed, 3U);
+  EXPECT_EQ(st.sets_discarded, 37U);
+  EXPECT_EQ(st.sets_lost(), 37U);
+  EXPECT_EQ(st.sets_processed, st.frames - st.queue_overflows - st.sets_rejected - st.sets_discarded);
+}
+
+TEST_F(LivePipelineTest, AnOversizeRunIsCountedAsOversizeNotAsMalformed) {
+  FakeBoardPort port(link_);
+  Board board(block_, 20, kTruth_inB);
+  LivePipeline pipe(config(board), source());
+  ASSERT_TRUE(pipe.start().ok()) << pipe.error();
+  auto bytes = board.frames(0, 5, true);
+  bytes.insert(bytes.end(), 200, 0x33);  // no delimiter for longer than the largest frame
+  bytes.push_back(0x00);
+  const auto after = board.frames(5, 10);
+  bytes.insert(bytes.end(), after.begin(), after.end());
+  port.send(bytes.data(), bytes.size());
+  ASSERT_TRUE(wait_for([&] { return pipe.link_stats().sets_processed == 10; })) << pipe.link_stats().sets_processed;
+  pipe.stop();
+  const LinkStats st = pipe.link_stats();
+  EXPECT_EQ(st.malformed, 0U) << "an oversize run is not a malformed frame";
+  EXPECT_EQ(st.oversize, 1U);
+  EXPECT_EQ(st.crc_errors, 0U);
+  EXPECT_GE(st.resyncs, 1U);
+  EXPECT_EQ(st.frames, 10U);
+  EXPECT_EQ(st.bytes_read, bytes.size());
+  EXPECT_NE(link_counters_text(st).find("  malformed 0  oversize 1  "), std::string::npos)
+      << link_counters_text(st);
+}
+
+TEST(LinkCountersText, PrintsEveryCounterOnceUnderItsDocumentedName) {
+  LinkStats s;
+  std::uint64_t v = 1;
+  for (const LinkCounterField& f : kLinkCounterFields) s.*f.member = v++;
+  EXPECT_EQ(link_counters_text(s),
+            "frames 1  crc errors 2  malformed 3  oversize 4  resyncs 5  gaps 6 (missed 7)  queue overflows 8  "
+            "CAN socket drops 9  incomplete 10  disconnects 11  reopens 12 (attempts 13)  restarts 14  "
+            "processed 15  rejected 16  discarded 17  snapshots skipped 18  bytes 19  CAN frames 20");
+  // sets_lost() is the sum of the five ways a set can be lost.
+  EXPECT_EQ(s.sets_lost(), s.sets_missed + s.incomplete_sets + s.queue_overflows + s.sets_rejected + s.sets_discarded);
+  // The names the documentation defines: rig/docs/live-pipeline.md "Counters".
+  const std::filesystem::path doc =
+      std::filesystem::path(__FILE__).parent_path().parent_path().parent_path() / "rig/docs/live-pipeline.md";
+  std::ifstream in(doc);
+  ASSERT_TRUE(in) << doc;
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  for (const LinkCounterField& f : kLinkCounterFields) {
+    EXPECT_NE(text.find("| " + std::string(f.name) + " |"), std::string::npos)
+        << "'" << f.name << "' is not in the counter table of " << doc;
+  }
+}
+
 TEST_F(LivePipelineTest, BadConfigurationAndAMissingDeviceAreReportedByName) {
   Board board(block_, 17, kTruth_inB);
   LivePipeline::Config short_conv = config(board);
@@ -545,7 +751,7 @@ TEST_F(LivePipelineTest, BadConfigurationAndAMissingDeviceAreReportedByName) {
 }
 
 TEST(NominalConversion, MatchesWhatTheSensorBoardModelReportsWithoutBuildingOne) {
-  const Block block = make_preset("cone:6");
+  const estimators::Block block = estimators::make_preset("cone:6");
   std::vector<SensorModel> models{SensorModel::kAdxl203, SensorModel::kKx67, SensorModel::kAdxl203,
                                   SensorModel::kKx67, SensorModel::kAdxl203, SensorModel::kKx67};
   const SensorBoardModel board(block, models);
@@ -557,7 +763,7 @@ TEST(NominalConversion, MatchesWhatTheSensorBoardModelReportsWithoutBuildingOne)
               board.nominal_conversion(c).scale_mps2_per_count);
   }
   // Noise: the channel's own rms (noise_rms_g at nominal supply) plus quantisation LSB²/12.
-  const ChannelNoise noise = nominal_channel_noise(block, models);
+  const estimators::ChannelNoise noise = nominal_channel_noise(block, models);
   for (int c = 0; c < 6; ++c) {
     // Datasheet figures: ADXL-203 110 µg/√Hz through its 50 Hz pole; KX67 3 µg/√Hz, 300 Hz.
     const bool adxl = board.model_of_channel(c) == SensorModel::kAdxl203;
@@ -571,7 +777,7 @@ TEST(NominalConversion, MatchesWhatTheSensorBoardModelReportsWithoutBuildingOne)
 
 TEST(NominalNoiseCorrelation, IsTheSlowestOutputFilterSampledAtTheRate) {
   // ADXL-203 with its default 0.1 µF filter capacitor: 50 Hz, ρ = e^(−2π·50/rate).
-  const Block octa = make_preset("n4-octa");
+  const estimators::Block octa = estimators::make_preset("n4-octa");
   const std::vector<SensorModel> adxl(4, SensorModel::kAdxl203);
   for (const double rate : {100.0, 500.0, 2000.0}) {
     EXPECT_NEAR(nominal_noise_correlation(octa, adxl, rate), std::exp(-2.0 * std::numbers::pi * 50.0 / rate), 1e-12)
@@ -579,7 +785,7 @@ TEST(NominalNoiseCorrelation, IsTheSlowestOutputFilterSampledAtTheRate) {
   }
   EXPECT_NEAR(nominal_noise_correlation(octa, adxl, 500.0), 0.534, 0.001);  // the figure app/docs/run.md quotes
   // A mixed block takes its slowest filter: the ADXL-203's 50 Hz, not the KX67's 300 Hz.
-  const Block cone = make_preset("cone:6");
+  const estimators::Block cone = estimators::make_preset("cone:6");
   std::vector<SensorModel> kx(6, SensorModel::kKx67);
   EXPECT_NEAR(nominal_noise_correlation(cone, kx, 1000.0), std::exp(-2.0 * std::numbers::pi * 300.0 / 1000.0), 1e-12);
   kx[3] = SensorModel::kAdxl203;

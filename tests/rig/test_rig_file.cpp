@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include "redlab/rig/rig_file.hpp"
+#include "redlab/rig/table_controller.hpp"
 
 namespace redlab::rig {
 namespace {

@@ -20,7 +20,7 @@ const Vec3 kLevel_f_inB = kGravity * Vec3::UnitZ();  // specific force of a leve
 std::vector<SensorModel> all(int n, SensorModel m) { return std::vector<SensorModel>(static_cast<std::size_t>(n), m); }
 
 SensorBoardModel adxl_board(const SensorBoardConfig& config = {}) {
-  const Block block = make_preset("n4-octa");
+  const estimators::Block block = estimators::make_preset("n4-octa");
   return SensorBoardModel(block, all(block.sensor_count(), SensorModel::kAdxl203), config);
 }
 
@@ -42,7 +42,7 @@ std::vector<double> mean_readings(SensorBoardModel& board, const Vec3& f_inB, in
 }
 
 TEST(SensorBoardModel, DualAxisSensorChannelsAreXAndYOfOneMisalignedPackage) {
-  const Block block = make_preset("n4-octa");
+  const estimators::Block block = estimators::make_preset("n4-octa");
   const SensorBoardModel board = adxl_board();
   ASSERT_EQ(board.channel_count(), 8);
   // Package rotation components are truncated at 3·1°/√2, so no axis tilts by more than
@@ -67,7 +67,7 @@ TEST(SensorBoardModel, NominalConversionRecoversProjectedGravityOnALevelBlock) {
     SensorBoardConfig config;
     config.adxl203 = test::ideal_adxl203();
     SensorBoardModel board = adxl_board(config);
-    const Block block = make_preset("n4-octa");
+    const estimators::Block block = estimators::make_preset("n4-octa");
     const std::vector<double> y = mean_readings(board, kLevel_f_inB, 2000);
     for (int c = 0; c < 8; ++c) {
       EXPECT_NEAR(y[static_cast<std::size_t>(c)], block.axis_inB(c).dot(kLevel_f_inB), 2e-3 * kGravity)
@@ -78,7 +78,7 @@ TEST(SensorBoardModel, NominalConversionRecoversProjectedGravityOnALevelBlock) {
   // + tilt (sin 3.7° of 1 g) + cross-axis (3·2 % of 1 g) is 0.25 g.
   {
     SensorBoardModel board = adxl_board();
-    const Block block = make_preset("n4-octa");
+    const estimators::Block block = estimators::make_preset("n4-octa");
     const std::vector<double> y = mean_readings(board, kLevel_f_inB, 500);
     double worst = 0.0;
     for (int c = 0; c < 8; ++c) {
@@ -91,7 +91,7 @@ TEST(SensorBoardModel, NominalConversionRecoversProjectedGravityOnALevelBlock) {
 }
 
 TEST(SensorBoardModel, QuartzBoardReadsGravityToMilligConsistentWithItsSpread) {
-  const Block block = make_preset("n6-cone");
+  const estimators::Block block = estimators::make_preset("n6-cone");
   SensorBoardModel board(block, all(6, SensorModel::kKx67));
   const std::vector<double> y = mean_readings(board, kLevel_f_inB, 500);
   // Bias ≤ 150 µg + scale ≤ 300 ppm + tilt ≤ 3.7 mrad of 1 g → ≤ 4.2 mg; noise mean ≪ 0.01 mg.
@@ -223,7 +223,7 @@ TEST(SensorBoardModel, RatiometricCountsStayPutWhenTheSupplySags) {
 }
 
 TEST(SensorBoardModel, MixedBlockGivesEachChannelItsSensorsAdc) {
-  const Block triad = make_preset("triad");
+  const estimators::Block triad = estimators::make_preset("triad");
   SensorBoardConfig config;
   config.adxl203 = test::quiet_adxl203();
   config.kx67 = test::quiet_kx67();
@@ -239,7 +239,7 @@ TEST(SensorBoardModel, MixedBlockGivesEachChannelItsSensorsAdc) {
 }
 
 TEST(SensorBoardModel, RefusesAKx67OnADualAxisSensorAndAWrongModelCount) {
-  const Block block = make_preset("n4-octa");
+  const estimators::Block block = estimators::make_preset("n4-octa");
   EXPECT_THROW(SensorBoardModel(block, all(4, SensorModel::kKx67)), std::invalid_argument);
   EXPECT_THROW(SensorBoardModel(block, all(3, SensorModel::kAdxl203)), std::invalid_argument);
 }

@@ -7,6 +7,7 @@
 #include "can_bus.hpp"
 
 #include <array>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -104,7 +105,7 @@ class BoardReader {
 
 SimRigConfig base_config(double rate_Hz = 500.0) {
   SimRigConfig c;
-  c.block = make_preset("n4-octa");
+  c.block = estimators::make_preset("n4-octa");
   c.rate_Hz = rate_Hz;
   c.seed = 7;
   c.modbus_port = 0;  // ephemeral
@@ -434,6 +435,38 @@ TEST(SimulatedRig, APortInUseIsReportedWithThePort) {
   }
   EXPECT_FALSE(second.running());
   EXPECT_TRUE(second.serial_device().empty());
+}
+
+TEST(SimulatedRig, StatusAndModbusPortMayBeReadWhileAnotherThreadRestartsTheRig) {
+  // A dashboard thread polls the rig while the controlling thread restarts it (each start()
+  // builds a new table server). Run under ThreadSanitizer (scripts/run-tests --tsan) this is
+  // where a torn or unsynchronised read of the server would show.
+  SimulatedRig rig(base_config(100.0));
+  std::atomic<bool> done{false};
+  std::atomic<int> polls{0};
+  std::atomic<int> running_polls{0};
+  std::thread dashboard([&] {
+    while (!done.load()) {
+      const SimRigStatus st = rig.status();
+      const std::uint16_t port = rig.modbus_port();
+      if (st.running && port != 0) running_polls.fetch_add(1);
+      polls.fetch_add(1);
+      std::this_thread::sleep_for(200us);
+    }
+  });
+  for (int k = 0; k < 4; ++k) {
+    rig.start();
+    const int before = running_polls.load();
+    const auto deadline = Clock::now() + 10s;
+    while (running_polls.load() < before + 3 && Clock::now() < deadline) std::this_thread::sleep_for(1ms);
+    EXPECT_GE(running_polls.load(), before + 3) << "start " << k;
+    EXPECT_NE(rig.modbus_port(), 0);
+    rig.stop();
+  }
+  done.store(true);
+  dashboard.join();
+  EXPECT_GT(polls.load(), 0);
+  EXPECT_FALSE(rig.status().running);
 }
 
 TEST(SimulatedRig, BadConfigurationsAreRefusedWithTheField) {

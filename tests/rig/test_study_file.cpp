@@ -31,7 +31,7 @@ const std::string kMinimal = "name = \"t\"\nblock = \"n4-octa\"\n";
 TEST(StudyFile, EveryBuiltInStudyParsesValidatesAndNamesItself) {
   ASSERT_EQ(builtin_studies().size(), 5U);
   for (const BuiltinStudy& b : builtin_studies()) {
-    const StudyDefinition s = resolve_study(b.name);
+    const estimators::StudyDefinition s = resolve_study(b.name);
     EXPECT_EQ(s.name, b.name);
     EXPECT_FALSE(b.title.empty()) << b.name;
     EXPECT_EQ(s.title, b.title);
@@ -41,7 +41,7 @@ TEST(StudyFile, EveryBuiltInStudyParsesValidatesAndNamesItself) {
 }
 
 TEST(StudyFile, FieldsReachTheDefinition) {
-  const StudyDefinition s = parse_study_toml(R"(
+  const estimators::StudyDefinition s = parse_study_toml(R"(
 name = "full"
 title = "All of it"
 runs = 7
@@ -97,7 +97,7 @@ points = 4
   EXPECT_EQ(s.base.block.name(), "n6-cone");
   EXPECT_EQ(s.base.failed_sensors, std::vector<int>{1});
   EXPECT_EQ(s.base.rate_hz, 250.0);
-  EXPECT_EQ(s.base.noise, NoiseDistribution::kUniform);
+  EXPECT_EQ(s.base.noise, estimators::NoiseDistribution::kUniform);
   EXPECT_EQ(s.base.noise_spec.diag_spread, 3.0);
   EXPECT_EQ(s.base.D(0, 0), 1e-6);
   ASSERT_TRUE(s.base.kalman_D.has_value());
@@ -110,7 +110,7 @@ points = 4
   ASSERT_TRUE(s.base.fault.has_value());
   EXPECT_EQ(s.base.fault->sensor, 3);
   EXPECT_EQ(s.base.net_training.sample_count, 300);
-  EXPECT_EQ(s.sweep.parameter, SweepParameter::kCorrelation);
+  EXPECT_EQ(s.sweep.parameter, estimators::SweepParameter::kCorrelation);
   EXPECT_EQ(s.sweep.values, (std::vector<double>{0.0, 0.2, 0.4, 0.6}));
 }
 
@@ -169,17 +169,17 @@ TEST(StudyFile, BlockFilesAreFoundBesideTheStudy) {
                                          "[[sensor]]\nkind = \"single\"\naxis = [0.57735, 0.57735, 0.57735]\n";
     std::ofstream(dir / "s.toml") << "name = \"s\"\nblock = \"triad.toml\"\n";
   }
-  const StudyDefinition s = load_study_file(dir / "s.toml");
+  const estimators::StudyDefinition s = load_study_file(dir / "s.toml");
   EXPECT_EQ(s.base.block.name(), "my-triad");
   EXPECT_EQ(s.base.block.channel_count(), 4);
 }
 
 TEST(StudyFile, TableProfileIsTheTablesGravityProjectionInterpolatedInAngle) {
-  const StudyDefinition s = parse_study_toml(kMinimal + "[input.table]\npoints = [[0, 0, 0], [1, 30, 0], [2, 30, -40]]\n",
+  const estimators::StudyDefinition s = parse_study_toml(kMinimal + "[input.table]\npoints = [[0, 0, 0], [1, 30, 0], [2, 30, -40]]\n",
                                              "t.toml");
   ASSERT_TRUE(s.base.input.piecewise.has_value());
   EXPECT_EQ(s.base.input.constant_inB, Vec3::Zero()) << "the table profile carries gravity itself";
-  const PiecewiseInput& p = *s.base.input.piecewise;
+  const estimators::PiecewiseInput& p = *s.base.input.piecewise;
   EXPECT_TRUE(p.linear);
   // 100 steps a second between waypoints, plus the first.
   ASSERT_EQ(p.t_s.size(), 201U);
@@ -191,17 +191,17 @@ TEST(StudyFile, TableProfileIsTheTablesGravityProjectionInterpolatedInAngle) {
 }
 
 TEST(StudyFile, OneAndTwoThreadsGiveIdenticalNumbers) {
-  StudyDefinition s = resolve_study("r-norm");
+  estimators::StudyDefinition s = resolve_study("r-norm");
   s.runs = 4;
   s.base.samples_per_run = 300;
   s.base.warmup_samples = 50;
-  const StudyResult one = run_study(s, thread_parallel_for(1));
-  const StudyResult two = run_study(s, thread_parallel_for(2));
+  const estimators::StudyResult one = run_study(s, thread_parallel_for(1));
+  const estimators::StudyResult two = run_study(s, thread_parallel_for(2));
   ASSERT_EQ(one.points.size(), two.points.size());
   for (std::size_t j = 0; j < one.points.size(); ++j) {
-    for (std::size_t e = 0; e < kBankEstimatorCount; ++e) {
-      const EstimatorStats& a = one.points[j].estimators[e];
-      const EstimatorStats& b = two.points[j].estimators[e];
+    for (std::size_t e = 0; e < estimators::kBankEstimatorCount; ++e) {
+      const estimators::EstimatorStats& a = one.points[j].estimators[e];
+      const estimators::EstimatorStats& b = two.points[j].estimators[e];
       for (std::size_t ax = 0; ax < 3; ++ax) {
         // Bit for bit: the same runs, reduced in the same order.
         EXPECT_EQ(a.axis[ax].bias_mps2, b.axis[ax].bias_mps2) << j << " " << a.name;

@@ -132,7 +132,7 @@ TEST(TableKinematics, AnglesForUpHandleTheAxesExactly) {
 
 TEST(TableKinematics, EachSensingAxisReadsPlusGWhenTurnedUp) {
   // The calibration use: point a channel's axis up and expect +g on it, 0 on axes orthogonal to it.
-  const Block block = make_preset("n4-octa");
+  const estimators::Block block = estimators::make_preset("n4-octa");
   const Mat3 R_BtoT = mount_rotation_zyx(0.5, 0.0, 0.0);
   for (int ch = 0; ch < block.channel_count(); ++ch) {
     const Vec3 n_inB = block.axis_inB(ch);

@@ -23,17 +23,17 @@
 #include "redlab/estimators/block.hpp"
 #include "redlab/estimators/types.hpp"
 
-namespace redlab::analysis {
+namespace redlab::estimators::analysis {
 
 /// A singular value of N_w at or below this fraction of the largest one counts as zero.
 inline constexpr double kDefaultRankTolerance = 1e-9;
 
 /// LS error covariance of a set of working channels, in units of D.
 struct Covariance {
-  Mat3 P_inD = Mat3::Zero();        ///< (N_wᵀN_w)⁻¹ (units of D)
-  Vec3 variance_inD = Vec3::Zero();  ///< diagonal of P_inD: x, y, z component variances (D)
-  double trace_inD{0.0};             ///< trace of P_inD, the vector variance (D)
-  double max_eigenvalue_inD{0.0};    ///< largest eigenvalue of P_inD, worst direction (D)
+  Mat3 P_D = Mat3::Zero();        ///< (N_wᵀN_w)⁻¹ (units of D)
+  Vec3 variance_D = Vec3::Zero();  ///< diagonal of P_D: x, y, z component variances (D)
+  double trace_D{0.0};             ///< trace of P_D, the vector variance (D)
+  double max_eigenvalue_D{0.0};    ///< largest eigenvalue of P_D, worst direction (D)
 };
 
 /// What the working channels resolve.
@@ -51,7 +51,7 @@ LsAccuracy ls_accuracy(const Block& block, ChannelMask working,
 
 /// Component-equalisation functional I = Σ_c (D̄ − D_c)², D̄ the mean of the three component
 /// variances D_c (units of D²).
-double equalisation_functional(const Vec3& variance_inD);
+double equalisation_functional(const Vec3& variance_D);
 
 struct AnalysisOptions {
   int max_failures{2};       ///< analyse every set of 0..max_failures failed sensors
@@ -90,12 +90,12 @@ struct FailureSummary {
   int observable_cases{0};
   int detectable_cases{0};
   int isolable_cases{0};
-  std::optional<Range> component_variance_inD;  ///< over all three components (D)
-  std::optional<Range> x_variance_inD;
-  std::optional<Range> y_variance_inD;
-  std::optional<Range> z_variance_inD;
-  std::optional<Range> trace_inD;
-  std::optional<Range> max_eigenvalue_inD;
+  std::optional<Range> component_variance_D;  ///< over all three components (D)
+  std::optional<Range> x_variance_D;
+  std::optional<Range> y_variance_D;
+  std::optional<Range> z_variance_D;
+  std::optional<Range> trace_D;
+  std::optional<Range> max_eigenvalue_D;
 };
 
 struct FailureAnalysis {
@@ -125,12 +125,12 @@ inline constexpr double kMaxSweepStep_deg = 360.0;
 struct RotationPoint {
   double angle_deg{0.0};  ///< rotation of the block about +z, counter-clockwise seen from +z (deg)
   /// Component variances with the chosen sensor failed (D); empty if not observable.
-  std::optional<Vec3> variance_inD;
+  std::optional<Vec3> variance_D;
   /// I for the chosen failed sensor (D²); empty if not observable.
-  std::optional<double> I_inD2;
+  std::optional<double> I_D2;
   /// Σ_j I_j over every single failed sensor j (D²); empty if some single failure leaves the
   /// block unobservable.
-  std::optional<double> sum_I_inD2;
+  std::optional<double> sum_I_D2;
 };
 
 struct RotationSweep {
@@ -140,11 +140,11 @@ struct RotationSweep {
   std::vector<RotationPoint> points;
   /// Smallest I over the points (D²) and the first angle that attains it within
   /// kOptimumTieTolerance; empty when no point is observable.
-  std::optional<double> minimum_I_inD2;
+  std::optional<double> minimum_I_D2;
   std::optional<double> optimum_deg;
   /// Extremes of Σ_j I_j over the sweep (D²); empty when some point has no sum. Equal extremes
   /// mean the sum does not depend on the rotation.
-  std::optional<Range> sum_I_inD2;
+  std::optional<Range> sum_I_D2;
 };
 
 /// Absolute tolerance, in the unit of the quantity minimised (D² for I, D for a trace), within
@@ -166,10 +166,10 @@ inline constexpr double kAlphaSweepEnd_deg = 90.0;
 struct AlphaPoint {
   double alpha_deg{0.0};
   /// Trace of the covariance with all sensors working (D); empty if not observable.
-  std::optional<double> trace_inD;
+  std::optional<double> trace_D;
   /// Largest trace over the single sensor failures (D); empty if some single failure is
   /// not observable.
-  std::optional<double> worst_single_failure_trace_inD;
+  std::optional<double> worst_single_failure_trace_D;
 };
 
 struct AlphaSweep {
@@ -178,7 +178,7 @@ struct AlphaSweep {
   std::vector<AlphaPoint> points;
   /// Smallest all-working trace (D) and the first α that attains it within
   /// kOptimumTieTolerance; empty if no point is observable.
-  std::optional<double> minimum_trace_inD;
+  std::optional<double> minimum_trace_D;
   std::optional<double> optimum_deg;
 };
 
@@ -223,4 +223,4 @@ Reliability reliability(const Block& block, double lambda_per_h, double hours,
                         int grid_points = kDefaultReliabilityGridPoints,
                         const AnalysisOptions& options = {});
 
-}  // namespace redlab::analysis
+}  // namespace redlab::estimators::analysis

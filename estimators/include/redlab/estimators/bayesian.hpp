@@ -27,7 +27,7 @@
 #include "redlab/estimators/linear_estimation.hpp"
 #include "redlab/estimators/no_redundancy.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 /// A Gaussian prior on the specific force in block axes.
 struct GaussianPrior {
@@ -75,4 +75,4 @@ class Bayesian final : public Estimator {
   LinearReadout readout_;
 };
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -16,7 +16,7 @@
 
 #include "redlab/estimators/types.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 /// A set of channels, bit i standing for channel i (i < kMaxChannels).
 class ChannelMask {
@@ -149,4 +149,4 @@ std::vector<std::string> preset_forms();
 /// True if `spec` names a preset form (it may still be malformed, e.g. "cone:x").
 bool looks_like_preset(std::string_view spec);
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -13,7 +13,7 @@
 #include "redlab/estimators/block.hpp"
 #include "redlab/estimators/types.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 /// What an update did; the caller's reaction is fixed per value.
 enum class Status {
@@ -62,4 +62,4 @@ class Estimator {
   virtual Status update(const Measurement& m, double dt_s, Estimate& out) = 0;
 };
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -16,7 +16,8 @@
 /// construction, on readings simulated from the block's geometry and the channel noise
 /// (make_training_data) with Levenberg–Marquardt (train_neural_net). The default is a linear net
 /// (one purelin layer of 3 neurons: f = W·y + b, 3(n + 1) parameters) on 400 seeded samples,
-/// which LM solves in a few epochs; bench_estimator_bank measures it (milliseconds).
+/// which LM solves in a few epochs; bench_pipeline_latency measures it (milliseconds,
+/// BM_EstimatorBankConstructionWithNetTraining in tests/bench/bench_pipeline_latency.cpp).
 ///
 /// Real-time rules: update() never allocates except on a sample whose mask differs from the
 /// previous one (the estimators' set_mask() refactorises), and never throws. The constructor,
@@ -41,7 +42,7 @@
 #include "redlab/estimators/no_redundancy.hpp"
 #include "redlab/estimators/nn_training_data.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 /// Number of estimators in a bank.
 inline constexpr int kBankEstimatorCount = 6;
@@ -183,4 +184,4 @@ TrainedNet train_bank_net(const Block& block, const ChannelNoise& noise,
 TrainedNet train_bank_net(const TrainingData& data, int channel_count,
                           const BankNetTraining& training = {});
 
-}  // namespace redlab
+}  // namespace redlab::estimators

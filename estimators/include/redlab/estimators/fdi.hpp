@@ -55,7 +55,7 @@
 #include "redlab/estimators/parity.hpp"
 #include "redlab/estimators/types.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 /// Longest onset window the isolation searches.
 inline constexpr int kMaxFdiWindow = 32;
@@ -218,4 +218,4 @@ class FaultDetector {
   int excluded_count_{0};
 };
 
-}  // namespace redlab
+}  // namespace redlab::estimators

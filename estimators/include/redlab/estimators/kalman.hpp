@@ -48,7 +48,7 @@
 #include "redlab/estimators/estimator.hpp"
 #include "redlab/estimators/linear_estimation.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 /// Default process-noise covariance per step, as a multiple of I ((m/s²)²).
 inline constexpr double kDefaultKalmanProcessNoise_m2ps4 = 1e-6;
@@ -131,4 +131,4 @@ class Kalman final : public Estimator {
   Mat3N K_;
 };
 
-}  // namespace redlab
+}  // namespace redlab::estimators

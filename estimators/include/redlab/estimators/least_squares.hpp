@@ -18,7 +18,7 @@
 #include "redlab/estimators/estimator.hpp"
 #include "redlab/estimators/linear_estimation.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 /// Gain and covariance of an unbiased linear estimate f_inB = G·y_w.
 struct LinearSolution {
@@ -80,4 +80,4 @@ class MaxLikelihood final : public Estimator {
   LinearReadout readout_;
 };
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -15,7 +15,7 @@
 #include "redlab/estimators/neural_net.hpp"
 #include "redlab/estimators/nn_training_data.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 struct LmOptions {
   int max_epochs{1000};
@@ -70,4 +70,4 @@ struct TrainedNet {
 TrainedNet train_neural_net(const NetTopology& topology, const TrainingData& data,
                             const LmOptions& options, std::uint64_t init_seed);
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -15,9 +15,10 @@
 
 #include "redlab/estimators/block.hpp"
 #include "redlab/estimators/estimator.hpp"
+#include "redlab/estimators/number_text.hpp"
 #include "redlab/estimators/types.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 /// Smallest σ_min/σ_max of the working rows of N for which they count as spanning 3D. The
 /// default rank tolerance of block validation; below it the estimators report kNotObservable
@@ -47,8 +48,8 @@ class ChannelNoise {
   MatNN R_;
 };
 
-/// Shortest text that reads back as `x`, for the estimators' error messages.
-std::string shortest_text(double x);
+/// Former name of number_text() (number_text.hpp), kept only until rig/ has switched to it.
+inline std::string shortest_text(double x) { return number_text(x); }
 
 /// Throws std::invalid_argument naming `who` when the noise model does not have one entry per
 /// channel of the block.
@@ -126,4 +127,4 @@ class LinearReadout {
   bool observable_{false};
 };
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -27,7 +27,7 @@
 #include "redlab/estimators/estimator.hpp"
 #include "redlab/estimators/types.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 /// Activation of a layer, applied element-wise to its net input v.
 enum class Activation {
@@ -263,4 +263,4 @@ class NeuralNetEstimator final : public Estimator {
   Eigen::VectorXd output_;  ///< net output f_inB (m/s²)
 };
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -8,7 +8,7 @@
 #include "redlab/estimators/block.hpp"
 #include "redlab/estimators/types.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 /// Samples as columns, MATLAB-style: Y is n × N readings (m/s²), X is 3 × N true f_inB (m/s²).
 struct TrainingData {
@@ -47,4 +47,4 @@ struct TrainingDataSpec {
 TrainingData make_training_data(const Block& block, const MatNN& R_channels,
                                 const TrainingDataSpec& spec);
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -21,7 +21,7 @@
 #include "redlab/estimators/estimator.hpp"
 #include "redlab/estimators/linear_estimation.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 /// Three channel indices; the estimators keep them in increasing order.
 using ChannelTriad = std::array<int, 3>;
@@ -79,4 +79,4 @@ class NoRedundancy final : public Estimator {
   LinearReadout readout_;
 };
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -23,7 +23,7 @@
 #include "redlab/estimators/block.hpp"
 #include "redlab/estimators/types.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 /// What the parity space of a set of working channels can do about one further failure.
 struct FdiCapability {
@@ -180,4 +180,4 @@ class ParitySpace {
 FdiCapability fdi_capability(const Block& block, ChannelMask working, const MatNN& R, double p_fa,
                              double p_md);
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -9,7 +9,7 @@
 #include <array>
 #include <cstdint>
 
-namespace redlab {
+namespace redlab::estimators {
 
 /// splitmix64 finaliser: a bijective 64-bit mix, used to spread seeds.
 std::uint64_t mix_seed(std::uint64_t x);
@@ -37,4 +37,4 @@ class SimRng {
   bool has_spare_{false};
 };
 
-}  // namespace redlab
+}  // namespace redlab::estimators

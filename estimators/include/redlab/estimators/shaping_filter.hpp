@@ -63,7 +63,7 @@
 
 #include "redlab/estimators/types.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 /// Largest shaping-filter order (number of poles of H(s), i.e. degree of the PSD denominator in
 /// ω²). A band-pass BandLimitedPsd of Butterworth order N has order 2N.
@@ -262,4 +262,4 @@ class ShapingFilter {
   ShapingVec x_next_;
 };
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -24,7 +24,7 @@
 #include <span>
 #include <vector>
 
-namespace redlab {
+namespace redlab::estimators {
 
 /// Result of welch_psd. All vectors have L/2 + 1 entries.
 struct WelchPsd {
@@ -45,4 +45,4 @@ WelchPsd welch_psd(std::span<const double> x, double fs_hz, int segment_length,
 /// power of two (throws std::invalid_argument otherwise).
 void fft_radix2(std::span<std::complex<double>> data);
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -4,7 +4,7 @@
 /// Accuracy target: relative error ≤ 1e-10 on CDFs in [1e-300, 1 − 1e-12]; quantiles by
 /// safeguarded Newton/bisection to the same tolerance.
 
-namespace redlab::stats {
+namespace redlab::estimators::stats {
 
 /// Standard normal CDF Φ(x).
 double normal_cdf(double x);
@@ -28,4 +28,4 @@ double ncchi2_cdf(double x, double k, double lambda);
 /// degrees of freedom misses with probability p_md: ncchi2_cdf(threshold, k, λ) = p_md.
 double detectable_noncentrality(double p_fa, double p_md, double k);
 
-}  // namespace redlab::stats
+}  // namespace redlab::estimators::stats

@@ -57,7 +57,7 @@
 #include "redlab/estimators/shaping_filter.hpp"
 #include "redlab/estimators/types.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 /// How the unit-variance measurement noise is drawn before R's Cholesky factor correlates it.
 enum class NoiseDistribution { kNormal, kUniform };
@@ -283,4 +283,4 @@ void serial_for(int count, const std::function<void(int)>& task);
 /// std::runtime_error naming the point and run if a run failed (e.g. the net would not train).
 StudyResult run_study(const StudyDefinition& study, const ParallelFor& parallel_for = serial_for);
 
-}  // namespace redlab
+}  // namespace redlab::estimators

@@ -14,7 +14,7 @@
 
 #include "redlab/estimators/study.hpp"
 
-namespace redlab {
+namespace redlab::estimators {
 
 enum class Verdict {
   kHolds,      ///< the numbers agree with the claim
@@ -46,4 +46,4 @@ std::vector<ClaimInfo> known_claims();
 /// ones (study files are checked with it when parsed).
 ClaimVerdict evaluate_claim(std::string_view id, const StudyResult& result);
 
-}  // namespace redlab
+}  // namespace redlab::estimators

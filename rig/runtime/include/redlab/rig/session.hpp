@@ -1,0 +1,229 @@
+#pragma once
+/// The bench session: the one runtime every front end drives (the terminal dashboard of
+/// `redlab run`, the window, the calibration wizard, the recorder). It owns the components —
+/// the simulated rig (optional), the sensor-board link and the tilt-table link (component.hpp) —
+/// and brings them up in dependency order (rig, board, table) and down in reverse.
+///
+/// Promises:
+///   - It stays usable when one component fails: a table that cannot be reached leaves the
+///     sensors streaming; each component's state and error are in every snapshot, and the
+///     Session recovers those whose policy says so (component.hpp, rig/runtime/README.md).
+///   - Commands go in through one queue (submit(), any thread) and each gets exactly one outcome:
+///     ok, refused with the reason, or failed (CommandOutcome; also an event).
+///   - Telemetry comes out as snapshots that never tear (snapshot(), any thread): the newest
+///     sample set with all estimates and the FDI state, the run statistics, the link counters,
+///     the table, and the components.
+///   - Events have one time base, the session clock (seconds since start(), from
+///     CLOCK_MONOTONIC): each is stamped where and when it happened — an isolation at its sample
+///     set's host time, a move's start when the table accepted it and its end at the poll that
+///     saw it in position, a refusal when it was refused. The log (events_since()) is in time
+///     order: events are held for kEventHold before they are released, so a source that reports
+///     a little later still lands in order.
+///   - The truth follows the sample's time (run_stats.hpp, table_link.hpp).
+///   - No consumer can stall acquisition: the processing thread only writes lock-free structures
+///     (snapshot channels, an event queue); consumers copy from them on their own threads.
+///
+/// Threads: the pipeline's reader and processing threads, the table thread, and the Session's
+/// control thread, which executes commands, collects outcomes and events, checks the components'
+/// health and recovers them. start()/stop() belong to one owning thread; everything else may be
+/// called from any thread.
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <variant>
+#include <vector>
+
+#include "redlab/daq/serial_port.hpp"
+#include "redlab/rig/live_pipeline.hpp"
+#include "redlab/rig/run_stats.hpp"
+#include "redlab/rig/sample_source.hpp"
+#include "redlab/rig/sensor_link.hpp"
+#include "redlab/rig/session_command.hpp"
+#include "redlab/rig/sim_component.hpp"
+#include "redlab/rig/table_link.hpp"
+
+namespace redlab::rig {
+
+/// How long events wait before they enter the log, so that late reporters stay in time order.
+inline constexpr std::chrono::milliseconds kEventHold{250};
+
+/// Where the simulated rig runs, when the session has one.
+struct SimProcessSpec {
+  std::string exe;                ///< runs as `exe sim args...`, e.g. "/proc/self/exe"
+  std::vector<std::string> args;  ///< after `sim`, e.g. {"--block", "n4-octa", "--modbus-port", "0"}
+};
+
+struct SessionConfig {
+  explicit SessionConfig(LivePipeline::Config pipeline_in) : pipeline(std::move(pipeline_in)) {}
+  /// The pipeline: block, conversion, noise, bank options, nominal period. Its on_snapshot is
+  /// the Session's own.
+  LivePipeline::Config pipeline;
+  /// The simulated rig, in a child process or in this one; none for a real rig. With one, the
+  /// board is read from its pty and the table reached at its Modbus TCP port.
+  std::variant<std::monostate, SimProcessSpec, SimRigConfig> sim;
+  /// A real board: serial or CAN (ignored with a simulated rig).
+  std::variant<daq::SerialConfig, CanSourceConfig> board{daq::SerialConfig{}};
+  /// The table (its endpoint is replaced by the simulated rig's, when there is one).
+  TableLinkConfig table;
+  /// One line each, for views and summaries.
+  std::string source_text;
+  std::string calibration_text;
+  /// Sample rate the board is configured for (Hz); 0 when not known.
+  double rate_Hz{0.0};
+};
+
+enum class CommandStatus : std::uint8_t { kPending, kOk, kRefused, kFailed };
+/// "pending", "ok", "refused", "failed".
+const char* to_string(CommandStatus status) noexcept;
+
+struct CommandOutcome {
+  std::uint64_t id{0};
+  CommandStatus status{CommandStatus::kPending};
+  std::string command;  ///< the command's text
+  std::string text;     ///< what happened, or why not
+  double submitted_s{0.0};
+  double done_s{0.0};
+};
+
+struct SessionEvent {
+  enum class Kind : std::uint8_t {
+    kCommand,    ///< a command's outcome (command_id, status; source: who carried it out)
+    kTable,      ///< the table by itself: in position, link lost or restored, start-up homing
+    kFdi,        ///< the fault detector: confirmed, isolated, blind (fdi)
+    kComponent,  ///< a component changed state: failed, recovered
+    kSim,        ///< a line the simulated rig wrote by itself
+  };
+  std::uint64_t seq{0};  ///< position in the log, from 1
+  double t_s{0.0};       ///< session clock
+  Kind kind{Kind::kCommand};
+  std::string source;    ///< "table", "simulated rig", "fdi", "sensor board", …
+  std::string text;
+  std::uint64_t command_id{0};
+  CommandStatus status{CommandStatus::kOk};
+  std::optional<FdiEvent> fdi;
+};
+
+struct ComponentView {
+  std::string name;
+  ComponentState state{ComponentState::kUnconfigured};
+  std::string error;
+};
+
+/// Everything a view shows, at one instant.
+struct SessionSnapshot {
+  double t_s{0.0};                ///< session clock when taken
+  bool have_sample{false};
+  PipelineSnapshot sample{};      ///< newest processed sample set (estimates, FDI, raw, link)
+  bool have_stats{false};
+  RunStatsView stats{};           ///< counters up to a recent sample set
+  LinkStats link{};               ///< current link counters
+  TableView table{};
+  TableTruth truth{};             ///< the table at its newest poll
+  std::vector<ComponentView> components;  ///< simulated rig (if any), sensor board, tilt table
+  std::uint64_t events{0};        ///< events in the log so far
+};
+
+class Session {
+ public:
+  explicit Session(SessionConfig config);
+  ~Session();
+  Session(const Session&) = delete;
+  Session& operator=(const Session&) = delete;
+
+  /// Starts the session clock and brings the components up in order. Returns kOk when all came
+  /// up; kFailed naming each component that did not (the others run: a failed table leaves the
+  /// sensors streaming). A simulated rig that fails stops the bring-up there.
+  Transition start();
+  /// Stops the control thread and brings the components down in reverse order; pending commands
+  /// are refused and every held event enters the log. Idempotent.
+  void stop() noexcept;
+
+  /// Queues a command; returns its id (> 0). Never blocks on a device.
+  std::uint64_t submit(SessionCommand command);
+  /// The outcome of command `id` so far (kPending until done); nullopt for an unknown id.
+  [[nodiscard]] std::optional<CommandOutcome> outcome(std::uint64_t id) const;
+  /// Waits up to `timeout` for command `id` to be done; returns its outcome (kPending on timeout).
+  CommandOutcome wait(std::uint64_t id, std::chrono::milliseconds timeout) const;
+
+  void snapshot(SessionSnapshot& out) const;
+  /// Appends the events with seq > `after` to `out`; returns the newest seq (== after if none).
+  std::uint64_t events_since(std::uint64_t after, std::vector<SessionEvent>& out) const;
+
+  /// Seconds on the session clock (0 before start()).
+  [[nodiscard]] double now_s() const noexcept;
+  /// Session seconds of a CLOCK_MONOTONIC time.
+  [[nodiscard]] double to_session_s(std::int64_t monotonic_ns) const noexcept;
+  [[nodiscard]] const estimators::Block& block() const noexcept { return config_.pipeline.block; }
+  [[nodiscard]] const SessionConfig& config() const noexcept { return config_; }
+  [[nodiscard]] bool simulated() const noexcept { return sim_ != nullptr; }
+  /// The simulated rig component (null without one).
+  [[nodiscard]] SimRigComponent* sim() noexcept { return sim_.get(); }
+  [[nodiscard]] const SensorLink* sensors() const noexcept { return sensors_.get(); }
+  [[nodiscard]] const TableLink* table() const noexcept { return table_.get(); }
+  /// The final run statistics (after stop()).
+  [[nodiscard]] RunStatsView final_stats() const;
+
+ private:
+  struct Staged {
+    std::int64_t time_ns;
+    SessionEvent event;
+  };
+  void control_loop();
+  void execute(std::uint64_t id, SessionCommand& c);
+  /// Records command `id`'s outcome once; `source` names who carried it out ("table", "simulated
+  /// rig", "session").
+  void finish(std::uint64_t id, CommandStatus status, std::string text, std::int64_t time_ns,
+              const char* source = "session");
+  void stage(std::int64_t time_ns, SessionEvent e);
+  void release_events(std::int64_t up_to_ns);
+  void collect();
+  void check_components();
+  void bring_up(Component& c, std::vector<std::string>& failures);
+  Component* component_named(const std::string& which);
+
+  SessionConfig config_;
+  std::atomic<std::int64_t> t0_ns_{0};
+  std::unique_ptr<SimRigComponent> sim_;
+  std::unique_ptr<SensorLink> sensors_;
+  std::unique_ptr<TableLink> table_;
+  std::unique_ptr<RunStats> stats_;
+
+  // Commands (submit → control thread) and their outcomes.
+  mutable std::mutex command_mutex_;
+  mutable std::condition_variable command_done_;
+  std::condition_variable wake_;
+  std::deque<std::pair<std::uint64_t, SessionCommand>> commands_;
+  std::map<std::uint64_t, CommandOutcome> outcomes_;
+  std::uint64_t next_id_{1};
+  bool stop_requested_{false};
+  bool running_{false};
+
+  // Table outcomes from the table thread, collected by the control thread.
+  std::mutex table_mutex_;
+  std::vector<TableOutcome> table_outcomes_;
+
+  // Staged (control thread only) and released events.
+  std::vector<Staged> staged_;
+  mutable std::mutex log_mutex_;
+  std::vector<SessionEvent> log_;
+
+  std::map<std::string, ComponentState> last_states_;  ///< control thread
+  std::map<std::string, std::int64_t> error_since_ns_;  ///< control thread: when a component failed
+  std::thread control_;
+};
+
+/// The SessionCommand for a dashboard key or a window button, from its text (parse_session_command
+/// with the session's block).
+SessionCommand session_command(const Session& session, std::string_view text);
+
+}  // namespace redlab::rig

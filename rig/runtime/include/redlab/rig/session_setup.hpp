@@ -1,0 +1,40 @@
+#pragma once
+/// How a front end describes the bench it wants, and the SessionConfig that runs it: the
+/// simulated rig (in a child process or in this one) with its block, rate, seed and units, or a
+/// real rig from its rig file. The choice of conversion (nominal, or the simulator's own unit
+/// parameters) and its one-line description are made here, once, for the terminal and the window.
+/// Set-up code: it allocates and throws SessionSetupError naming the option and what to give.
+
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+
+#include "redlab/rig/rig_file.hpp"
+#include "redlab/rig/session.hpp"
+
+namespace redlab::rig {
+
+/// A value that cannot make a session; what() names the option (--block, --rate) and what to give.
+class SessionSetupError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct SimBenchOptions {
+  std::string block{"n4-octa"};  ///< preset or block file
+  double rate_Hz{100.0};         ///< kSimMinRate_Hz … kSimMaxRate_Hz
+  std::uint64_t seed{1};
+  /// Units as manufactured (own offset, sensitivity, misalignment) instead of datasheet-typical.
+  bool unit_spread{false};
+  /// With unit_spread: convert with the datasheet figures instead of the simulator's unit parameters.
+  bool nominal{false};
+  /// Run the simulator as `exe sim …` in a child process; empty: in this process.
+  std::string exe;
+};
+
+/// The session of the simulated rig. Throws SessionSetupError.
+SessionConfig simulated_session_config(const SimBenchOptions& options);
+/// The session of a real rig described by a rig file.
+SessionConfig rig_session_config(const RigFile& rig);
+
+}  // namespace redlab::rig

@@ -1,0 +1,110 @@
+#include "redlab/rig/session_setup.hpp"
+
+#include <fmt/format.h>
+
+#include "redlab/estimators/number_text.hpp"
+#include "redlab/rig/block_file.hpp"
+#include "redlab/rig/sim_calibration.hpp"
+
+namespace redlab::rig {
+
+namespace {
+/// Table status polling period: fast enough that the truth follows a move within one dashboard
+/// frame (100 ms), slow enough to be a few requests a second on a shared RS-485 line.
+constexpr std::chrono::milliseconds kTablePollPeriod{50};
+}  // namespace
+
+SessionConfig simulated_session_config(const SimBenchOptions& o) {
+  estimators::Block block = [&] {
+    try {
+      return resolve_block(o.block);
+    } catch (const std::exception& e) {
+      throw SessionSetupError(fmt::format("--block: {}", e.what()));
+    }
+  }();
+  if (!(o.rate_Hz >= kSimMinRate_Hz && o.rate_Hz <= kSimMaxRate_Hz)) {
+    throw SessionSetupError(fmt::format("--rate {} is out of range; give {} … {} Hz", estimators::number_text(o.rate_Hz),
+                                        estimators::number_text(kSimMinRate_Hz), estimators::number_text(kSimMaxRate_Hz)));
+  }
+  // `redlab sim` puts an ADXL-203 on every sensor and mounts the block square on the table.
+  const std::vector<SensorModel> models(static_cast<std::size_t>(block.sensor_count()), SensorModel::kAdxl203);
+  std::string calibration_text;
+  std::optional<LivePipeline::Config> pc;
+  if (o.unit_spread && !o.nominal) {
+    const SimTruthCalibration cal = [&] {
+      try {
+        return sim_truth_calibration(block, models, o.seed, SimRigConfig{}.temperature_degC);
+      } catch (const std::exception& e) {
+        throw SessionSetupError(
+            fmt::format("cannot read the simulator's units for the calibration: {}; try --nominal", e.what()));
+      }
+    }();
+    calibration_text = fmt::format(
+        "units with spread, converted with the simulator's own unit parameters (seed {}): true axes (up to {:.2f}° "
+        "from nominal), 0 g levels, sensitivities and noise; --nominal uses the datasheet conversion",
+        o.seed, cal.largest_axis_change_rad * kRadToDeg);
+    pc.emplace(cal.block, cal.conversion, cal.noise);
+  } else {
+    calibration_text = o.unit_spread
+                           ? "nominal conversion of units with spread (datasheet; --nominal)"
+                           : "nominal conversion; the simulated units are datasheet-typical (no unit spread), so it "
+                             "is exact";
+    pc.emplace(block, nominal_conversions(block, models), nominal_channel_noise(block, models));
+  }
+  pc->nominal_sample_period_s = 1.0 / o.rate_Hz;
+  // The output filters correlate successive samples' noise; the detector's window sums need it.
+  pc->bank.fdi.noise_correlation = nominal_noise_correlation(block, models, o.rate_Hz);
+
+  SessionConfig c(std::move(*pc));
+  if (o.exe.empty()) {
+    SimRigConfig sim;
+    sim.block = block;
+    sim.models = models;
+    sim.unit_spread = o.unit_spread;
+    sim.seed = o.seed;
+    sim.rate_Hz = o.rate_Hz;
+    sim.modbus_port = 0;
+    c.sim = std::move(sim);
+  } else {
+    SimProcessSpec p;
+    p.exe = o.exe;
+    p.args = {"--block", o.block, "--rate", estimators::number_text(o.rate_Hz), "--seed", std::to_string(o.seed),
+              "--modbus-port", "0"};
+    if (o.unit_spread) p.args.push_back("--unit-spread");
+    c.sim = std::move(p);
+  }
+  c.table.home_on_start = true;
+  c.table.poll_period = kTablePollPeriod;
+  c.table.rig_name = "simulated rig";
+  c.calibration_text = std::move(calibration_text);
+  c.source_text = "simulated rig";
+  c.rate_Hz = o.rate_Hz;
+  return c;
+}
+
+SessionConfig rig_session_config(const RigFile& rig) {
+  const RigSensorBoard& board = rig.sensor_board;
+  SessionConfig c(LivePipeline::Config(rig.block, nominal_conversions(rig.block, board.models),
+                                       nominal_channel_noise(rig.block, board.models)));
+  if (board.transport == BoardTransport::kSerial) {
+    daq::SerialConfig serial;
+    serial.path = board.device;
+    serial.baud = board.baud;
+    c.board = serial;
+  } else {
+    CanSourceConfig can;
+    can.socket.interface = board.interface;
+    can.base_id = board.base_id;
+    c.board = can;
+  }
+  c.table.controller = table_controller_config(rig.table);
+  c.table.R_BtoT = rig.R_BtoT;
+  c.table.rig_table = rig.table;
+  c.table.rig_name = rig.name;
+  c.table.poll_period = kTablePollPeriod;
+  c.source_text = fmt::format("rig {} ({})", rig.name, rig.path.string());
+  c.calibration_text = "nominal conversion of each sensor model (datasheet; no calibration file format exists yet)";
+  return c;
+}
+
+}  // namespace redlab::rig
