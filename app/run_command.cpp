@@ -160,15 +160,7 @@ bool in_error(const rig::SessionSnapshot& s, const std::string& name, std::strin
   return false;
 }
 
-ExitCode run(const RunArgs& a) {
-  SignalCatcher signals;
-  const bool simulated = a.rig_opt->count() == 0;
-  rig::SessionConfig config = session_config(a);
-  const int sensor_count = config.pipeline.block.sensor_count();
-  if (a.duration_opt->count() > 0 && !(a.duration_s > 0.0 && std::isfinite(a.duration_s))) {
-    throw UsageError(fmt::format("--duration {} must be a positive number of seconds", a.duration_s));
-  }
-
+std::vector<rig::ScheduledCommand> parse_schedule(const RunArgs& a, int sensor_count, bool simulated) {
   std::vector<rig::ScheduledCommand> schedule;
   for (const std::string& entry : a.at) {
     try {
@@ -184,6 +176,141 @@ ExitCode run(const RunArgs& a) {
   }
   std::stable_sort(schedule.begin(), schedule.end(),
                    [](const rig::ScheduledCommand& x, const rig::ScheduledCommand& y) { return x.at_s < y.at_s; });
+  return schedule;
+}
+
+/// What the run has taken from the session's log: the lines it shows, the FDI events for the
+/// dashboard and the summary, and the failures of the scheduled commands (which decide exit 1).
+struct RunLog {
+  bool dashboard{false};
+  std::deque<std::string> messages;        ///< dashboard: the newest four lines
+  std::deque<rig::SessionEvent> fdi_recent;  ///< dashboard: the newest four FDI events
+  std::vector<rig::FdiEvent> fdi_all;      ///< summary
+  std::vector<std::uint64_t> scheduled;    ///< ids of the --at commands
+  int commands_failed{0};
+  std::uint64_t seen{0};
+
+  void show(const std::string& m) {
+    if (dashboard) {
+      messages.push_back(m);
+      while (messages.size() > 4) messages.pop_front();
+    } else {
+      std::printf("%s\n", m.c_str());
+      std::fflush(stdout);
+    }
+  }
+
+  void take(const rig::Session& session) {
+    std::vector<rig::SessionEvent> events;
+    seen = session.events_since(seen, events);
+    for (const rig::SessionEvent& e : events) {
+      if (e.kind == rig::SessionEvent::Kind::kFdi) {
+        if (e.fdi) fdi_all.push_back(*e.fdi);
+        fdi_recent.push_back(e);
+        while (fdi_recent.size() > 4) fdi_recent.pop_front();
+        continue;  // listed in the summary and on the dashboard's FDI line
+      }
+      if (e.kind == rig::SessionEvent::Kind::kComponent && e.status == rig::CommandStatus::kOk && e.text == "active") {
+        continue;  // the bring-up went as planned
+      }
+      if (e.kind == rig::SessionEvent::Kind::kCommand && e.status != rig::CommandStatus::kOk &&
+          std::find(scheduled.begin(), scheduled.end(), e.command_id) != scheduled.end()) {
+        ++commands_failed;
+      }
+      if (e.kind == rig::SessionEvent::Kind::kSim && !dashboard) {
+        std::fprintf(stderr, "%s\n", event_line(session, e).c_str());
+        continue;
+      }
+      show(event_line(session, e));
+    }
+  }
+};
+
+/// The status line headless runs print once a second.
+void print_status_line(const rig::Session& session, const rig::SessionSnapshot& snap) {
+  std::string fdi = "no sample yet";
+  std::string ls_err = "-";
+  if (snap.have_sample) {
+    const estimators::FdiResult& r = snap.sample.bank.fdi;
+    fdi = fmt::format("fdi {} |p|² {:.1f}/{:.1f} mask {}/{}", to_string(r.state), r.statistic, r.threshold,
+                      r.mask.count(), session.block().channel_count());
+    const estimators::BankEstimate& ls = snap.sample.bank[estimators::BankEstimator::kLeastSquares];
+    if (snap.truth.known && snap.truth.at_rest && ls.status == estimators::Status::kOk) {
+      ls_err = fmt::format("{:.4f}", (ls.estimate.f_inB - snap.truth.f_inB).norm());
+    }
+  }
+  std::printf("t = %4.1f s  sets %llu  lost %llu  %s  table %s  ls error %s m/s²\n", snap.t_s,
+              static_cast<unsigned long long>(snap.link.sets_processed),
+              static_cast<unsigned long long>(snap.link.sets_lost()), fdi.c_str(),
+              snap.table.have_status ? rig::table_state_word(snap.table.status) : "unknown", ls_err.c_str());
+  std::fflush(stdout);
+}
+
+/// The dashboard's keys, turned into Session commands. Returns false on `q`.
+struct Keys {
+  int selected_sensor{0};
+  std::size_t fault_cycle{0};
+
+  bool handle(const KeyPress& k, rig::Session& session, RunLog& log) {
+    const auto submit = [&](const std::string& text) {
+      try {
+        (void)session.submit(rig::session_command(session, text));
+      } catch (const rig::SessionCommandError& e) {
+        log.show(e.what());
+      }
+    };
+    const auto move_by = [&](double droll, double dpitch, const char* name) {
+      rig::SessionCommand c;
+      c.kind = rig::SessionCommand::Kind::kTable;
+      c.table.kind = rig::TableRequest::Kind::kMoveBy;
+      c.table.angles = {droll, dpitch};
+      c.text = std::string("key ") + name;
+      c.table.label = c.text;
+      (void)session.submit(std::move(c));
+    };
+    switch (k.key) {
+      case Key::kLeft: move_by(-kKeyStep_rad, 0.0, "←"); break;
+      case Key::kRight: move_by(kKeyStep_rad, 0.0, "→"); break;
+      case Key::kUp: move_by(0.0, kKeyStep_rad, "↑"); break;
+      case Key::kDown: move_by(0.0, -kKeyStep_rad, "↓"); break;
+      case Key::kChar: {
+        const char c = k.ch;
+        if (c == 'q' || c == 'Q') return false;
+        if (c == 'h' || c == 's' || c == 'e' || c == 'r') {
+          submit(c == 'h' ? "home" : c == 's' ? "stop" : c == 'e' ? "estop" : "reset");
+        } else if (c >= '1' && c <= '9' && c - '1' < session.block().sensor_count()) {
+          selected_sensor = c - '1';
+        } else if (c == 'f' && session.simulated()) {
+          const FaultPreset& p = kFaultCycle[fault_cycle];
+          fault_cycle = (fault_cycle + 1) % kFaultCycleSize;
+          submit(fmt::format("clear {}", selected_sensor + 1));
+          submit(fmt::format("fault {} {} {}", selected_sensor + 1, p.kind, p.value));
+        } else if (c == 'c' && session.simulated()) {
+          submit(fmt::format("clear {}", selected_sensor + 1));
+        } else if (c == 'a') {
+          submit("readmit all");
+        }
+        break;
+      }
+      default: break;
+    }
+    return true;
+  }
+
+  [[nodiscard]] std::string next_fault(const rig::Session& session) const {
+    const FaultPreset& p = kFaultCycle[fault_cycle];
+    return session.simulated() ? fmt::format("{} {}", p.kind, p.value) : "(faults need the simulated rig)";
+  }
+};
+
+ExitCode run(const RunArgs& a) {
+  SignalCatcher signals;
+  const bool simulated = a.rig_opt->count() == 0;
+  rig::SessionConfig config = session_config(a);
+  if (a.duration_opt->count() > 0 && !(a.duration_s > 0.0 && std::isfinite(a.duration_s))) {
+    throw UsageError(fmt::format("--duration {} must be a positive number of seconds", a.duration_s));
+  }
+  std::vector<rig::ScheduledCommand> schedule = parse_schedule(a, config.pipeline.block.sensor_count(), simulated);
 
   // The dashboard takes over the terminal before anything slow starts, so a Ctrl-C during
   // start-up already finds it in raw mode and restores it.
@@ -215,61 +342,13 @@ ExitCode run(const RunArgs& a) {
   ExitCode exit_code = kExitOk;
   std::string end_reason;
   int commands_sent = 0;
-  int commands_failed = 0;
-  std::vector<std::uint64_t> scheduled_ids;
-  std::deque<std::string> messages;
-  std::deque<rig::SessionEvent> fdi_recent;
-  std::vector<rig::FdiEvent> fdi_all;
-  std::uint64_t seen = 0;
-  std::vector<rig::SessionEvent> events;
-  const auto message = [&](const std::string& m) {
-    if (terminal) {
-      messages.push_back(m);
-      while (messages.size() > 4) messages.pop_front();
-    } else {
-      std::printf("%s\n", m.c_str());
-      std::fflush(stdout);
-    }
-  };
-  const auto take_events = [&] {
-    events.clear();
-    seen = session.events_since(seen, events);
-    for (const rig::SessionEvent& e : events) {
-      if (e.kind == rig::SessionEvent::Kind::kFdi) {
-        if (e.fdi) fdi_all.push_back(*e.fdi);
-        fdi_recent.push_back(e);
-        while (fdi_recent.size() > 4) fdi_recent.pop_front();
-        continue;  // listed in the summary and on the dashboard's FDI line
-      }
-      if (e.kind == rig::SessionEvent::Kind::kCommand && e.status != rig::CommandStatus::kOk &&
-          std::find(scheduled_ids.begin(), scheduled_ids.end(), e.command_id) != scheduled_ids.end()) {
-        ++commands_failed;
-      }
-      if (e.kind == rig::SessionEvent::Kind::kComponent && e.status == rig::CommandStatus::kOk && e.text == "active") {
-        continue;  // the bring-up went as planned
-      }
-      if (e.kind == rig::SessionEvent::Kind::kSim && !terminal) {
-        std::fprintf(stderr, "%s\n", event_line(session, e).c_str());
-        continue;
-      }
-      message(event_line(session, e));
-    }
-  };
-  const auto submit = [&](const std::string& text) {
-    try {
-      (void)session.submit(rig::session_command(session, text));
-    } catch (const rig::SessionCommandError& e) {
-      message(e.what());
-    }
-  };
-
-  int selected_sensor = 0;
-  std::size_t fault_cycle = 0;
+  RunLog log;
+  log.dashboard = terminal.has_value();
+  Keys keys;
   double next_status_s = 1.0;
   auto next_frame = std::chrono::steady_clock::now();
-  std::vector<KeyPress> keys;
-  bool quit = false;
-  while (!quit) {
+  std::vector<KeyPress> pressed;
+  for (bool quit = false; !quit;) {
     const double t = session.now_s();
     if (const int sig = SignalCatcher::caught(); sig != 0) {
       end_reason = fmt::format("stopped by signal {}", sig);
@@ -286,79 +365,25 @@ ExitCode run(const RunArgs& a) {
     for (rig::ScheduledCommand& s : schedule) {
       if (!s.done && s.at_s <= t) {
         s.done = true;
-        scheduled_ids.push_back(session.submit(s.command));
+        log.scheduled.push_back(session.submit(s.command));
         ++commands_sent;
       }
     }
-    take_events();
+    log.take(session);
 
     if (!terminal) {
       if (t >= next_status_s) {
         next_status_s += 1.0;
-        std::string fdi = "no sample yet";
-        std::string ls_err = "-";
-        if (snap.have_sample) {
-          const estimators::FdiResult& r = snap.sample.bank.fdi;
-          fdi = fmt::format("fdi {} |p|² {:.1f}/{:.1f} mask {}/{}", to_string(r.state), r.statistic, r.threshold,
-                            r.mask.count(), session.block().channel_count());
-          const estimators::BankEstimate& ls = snap.sample.bank[estimators::BankEstimator::kLeastSquares];
-          if (snap.truth.known && snap.truth.at_rest && ls.status == estimators::Status::kOk) {
-            ls_err = fmt::format("{:.4f}", (ls.estimate.f_inB - snap.truth.f_inB).norm());
-          }
-        }
-        std::printf("t = %4.1f s  sets %llu  lost %llu  %s  table %s  ls error %s m/s²\n", t,
-                    static_cast<unsigned long long>(snap.link.sets_processed),
-                    static_cast<unsigned long long>(snap.link.sets_lost()), fdi.c_str(),
-                    snap.table.have_status ? rig::table_state_word(snap.table.status) : "unknown", ls_err.c_str());
-        std::fflush(stdout);
+        print_status_line(session, snap);
       }
     } else {
-      keys.clear();
+      pressed.clear();
       pollfd in{STDIN_FILENO, POLLIN, 0};
-      if (::poll(&in, 1, 0) > 0 && (in.revents & (POLLIN | POLLHUP)) != 0) {
-        if (!read_keys(keys)) {
-          end_reason = "the terminal closed";
-          quit = true;
-        }
+      if (::poll(&in, 1, 0) > 0 && (in.revents & (POLLIN | POLLHUP)) != 0 && !read_keys(pressed)) {
+        end_reason = "the terminal closed";
+        quit = true;
       }
-      for (const KeyPress& k : keys) {
-        const auto move_by = [&](double droll, double dpitch, const char* name) {
-          rig::SessionCommand c;
-          c.kind = rig::SessionCommand::Kind::kTable;
-          c.table.kind = rig::TableRequest::Kind::kMoveBy;
-          c.table.angles = {droll, dpitch};
-          c.text = std::string("key ") + name;
-          c.table.label = c.text;
-          (void)session.submit(std::move(c));
-        };
-        switch (k.key) {
-          case Key::kLeft: move_by(-kKeyStep_rad, 0.0, "←"); break;
-          case Key::kRight: move_by(kKeyStep_rad, 0.0, "→"); break;
-          case Key::kUp: move_by(0.0, kKeyStep_rad, "↑"); break;
-          case Key::kDown: move_by(0.0, -kKeyStep_rad, "↓"); break;
-          case Key::kChar: {
-            const char c = k.ch;
-            if (c == 'q' || c == 'Q') {
-              quit = true;
-            } else if (c == 'h' || c == 's' || c == 'e' || c == 'r') {
-              submit(c == 'h' ? "home" : c == 's' ? "stop" : c == 'e' ? "estop" : "reset");
-            } else if (c >= '1' && c <= '9' && c - '1' < sensor_count) {
-              selected_sensor = c - '1';
-            } else if (c == 'f' && simulated) {
-              const FaultPreset& p = kFaultCycle[fault_cycle];
-              fault_cycle = (fault_cycle + 1) % kFaultCycleSize;
-              submit(fmt::format("clear {}", selected_sensor + 1));
-              submit(fmt::format("fault {} {} {}", selected_sensor + 1, p.kind, p.value));
-            } else if (c == 'c' && simulated) {
-              submit(fmt::format("clear {}", selected_sensor + 1));
-            } else if (c == 'a') {
-              submit("readmit all");
-            }
-            break;
-          }
-          default: break;
-        }
-      }
+      for (const KeyPress& k : pressed) quit = !keys.handle(k, session, log) || quit;
       const auto now = std::chrono::steady_clock::now();
       if (now >= next_frame) {
         next_frame = now + kFramePeriod;
@@ -369,11 +394,10 @@ ExitCode run(const RunArgs& a) {
         d.rate_Hz = session.config().rate_Hz;
         d.t_s = t;
         d.session = &snap;
-        d.fdi_events.assign(fdi_recent.begin(), fdi_recent.end());
-        d.selected_sensor = selected_sensor;
-        const FaultPreset& p = kFaultCycle[fault_cycle];
-        d.next_fault = simulated ? fmt::format("{} {}", p.kind, p.value) : "(faults need the simulated rig)";
-        d.messages = messages;
+        d.fdi_events.assign(log.fdi_recent.begin(), log.fdi_recent.end());
+        d.selected_sensor = keys.selected_sensor;
+        d.next_fault = keys.next_fault(session);
+        d.messages = log.messages;
         terminal->size(d.columns, d.rows);
         terminal->draw(render_dashboard(d));
       }
@@ -382,13 +406,12 @@ ExitCode run(const RunArgs& a) {
     // Sleep until the next thing to do, at most one frame; keys and signals end the wait early.
     int wait_ms = static_cast<int>(kFramePeriod.count());
     const double now_s = session.now_s();
+    const auto until = [&](double at_s) { wait_ms = std::min(wait_ms, static_cast<int>(std::max(0.0, (at_s - now_s) * 1000.0))); };
     for (const rig::ScheduledCommand& s : schedule) {
-      if (!s.done) wait_ms = std::min(wait_ms, static_cast<int>(std::max(0.0, (s.at_s - now_s) * 1000.0)));
+      if (!s.done) until(s.at_s);
     }
-    if (!terminal) wait_ms = std::min(wait_ms, static_cast<int>(std::max(0.0, (next_status_s - now_s) * 1000.0)));
-    if (a.duration_opt->count() > 0) {
-      wait_ms = std::min(wait_ms, static_cast<int>(std::max(0.0, (a.duration_s - now_s) * 1000.0)));
-    }
+    if (!terminal) until(next_status_s);
+    if (a.duration_opt->count() > 0) until(a.duration_s);
     pollfd in{terminal ? STDIN_FILENO : -1, POLLIN, 0};
     (void)::poll(&in, 1, wait_ms);
   }
@@ -397,15 +420,15 @@ ExitCode run(const RunArgs& a) {
   // every command still in flight gets its outcome and every event enters the log.
   const double elapsed_s = session.now_s();
   session.stop();
-  take_events();
+  log.take(session);
   if (terminal) {
     terminal->restore();
-    for (const std::string& m : messages) std::printf("%s\n", m.c_str());
+    for (const std::string& m : log.messages) std::printf("%s\n", m.c_str());
   }
   if (!end_reason.empty()) std::fprintf(stderr, "redlab run: %s\n", end_reason.c_str());
   session.snapshot(snap);
-  print_summary(session.final_stats(), fdi_all, session, snap.link, elapsed_s, commands_sent, commands_failed);
-  if (exit_code == kExitOk && (snap.link.sets_lost() > 0 || commands_failed > 0)) exit_code = kExitFailure;
+  print_summary(session.final_stats(), log.fdi_all, session, snap.link, elapsed_s, commands_sent, log.commands_failed);
+  if (exit_code == kExitOk && (snap.link.sets_lost() > 0 || log.commands_failed > 0)) exit_code = kExitFailure;
   return exit_code;
 }
 

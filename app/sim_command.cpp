@@ -136,9 +136,6 @@ std::optional<int> parse_int(std::string_view text) {
 }
 
 constexpr const char* kCommandList = "commands: fault SENSOR KIND [VALUE], clear [SENSOR], noise FACTOR, status, quit";
-constexpr const char* kKindList =
-    "stuck, dead-zero, dead-rail, bias-step M/S2, bias-ramp M/S2_PER_S, noise FACTOR, scale FACTOR, "
-    "dropout PROBABILITY";
 
 struct Reply {
   std::string line;
@@ -180,7 +177,7 @@ class Controller {
   }
 
   std::string fault(const std::vector<std::string_view>& w) {
-    if (w.size() < 3 || w.size() > 4) return fmt::format("error: usage: fault SENSOR KIND [VALUE]; KIND is one of {}", kKindList);
+    if (w.size() < 3 || w.size() > 4) return fmt::format("error: usage: fault SENSOR KIND [VALUE]; KIND is one of {}", rig::kFaultWordList);
     std::string error;
     const std::optional<int> sensor = sensor_arg(w[1], error);
     if (!sensor) return error;
@@ -191,41 +188,8 @@ class Controller {
       value = parse_number(w[3]);
       if (!value) return fmt::format("error: value '{}' of {} is not a finite number", w[3], kind);
     }
-    auto no_value = [&](const rig::Fault& f) -> std::optional<rig::Fault> {
-      if (has_value) {
-        error = fmt::format("error: {} takes no value", kind);
-        return std::nullopt;
-      }
-      return f;
-    };
-    auto needs_value = [&](const char* unit, auto make) -> std::optional<rig::Fault> {
-      if (!has_value) {
-        error = fmt::format("error: {} needs a VALUE ({})", kind, unit);
-        return std::nullopt;
-      }
-      return make(*value);
-    };
-    std::optional<rig::Fault> f;
-    if (kind == "stuck") {
-      f = no_value(rig::Fault::stuck());
-    } else if (kind == "dead-zero") {
-      f = no_value(rig::Fault::dead(rig::DeadLevel::kZeroVolts));
-    } else if (kind == "dead-rail") {
-      f = no_value(rig::Fault::dead(rig::DeadLevel::kHighRail));
-    } else if (kind == "bias-step") {
-      f = needs_value("m/s²", rig::Fault::bias_step);
-    } else if (kind == "bias-ramp") {
-      f = needs_value("m/s² per s", rig::Fault::bias_ramp);
-    } else if (kind == "noise") {
-      f = needs_value("factor >= 0", rig::Fault::noise_increase);
-    } else if (kind == "scale") {
-      f = needs_value("factor >= 0", rig::Fault::scale_change);
-    } else if (kind == "dropout") {
-      f = needs_value("probability 0..1", [](double p) { return rig::Fault::dropouts(p); });
-    } else {
-      return fmt::format("error: unknown fault kind '{}'; use one of {}", kind, kKindList);
-    }
-    if (!f) return error;
+    const std::optional<rig::Fault> f = rig::parse_fault_words(kind, value, error);
+    if (!f) return "error: " + error;
     if (!rig::ChannelFaults::valid(*f)) {
       return fmt::format("error: value {} is refused for {}: factors must be >= 0, probabilities 0..1", w[3], kind);
     }

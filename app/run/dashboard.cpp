@@ -120,12 +120,28 @@ std::string render_dashboard(const DashboardData& d) {
   add("");
 
   if (have_snapshot) {
-    const rig::LinkStats& l = snapshot.link;
-    add(fmt::format("{}link{}  frames {}  crc errors {}  malformed {}  resyncs {}  gaps {} (missed {})", kBold, kReset,
-                    l.frames, l.crc_errors, l.malformed, l.resyncs, l.sequence_gaps, l.sets_missed));
-    add(fmt::format("      queue overflows {}  CAN drops {}  incomplete {}  disconnects {}  lost {}{}{}",
-                    l.queue_overflows, l.can_socket_drops, l.incomplete_sets, l.disconnects,
-                    l.sets_lost() > 0 ? kRed : "", l.sets_lost(), kReset));
+    // The counters as every summary prints them (rig::link_counters_text), folded at their
+    // double-space separators to the terminal's width.
+    const rig::LinkStats& l = ss.link;
+    const std::string text = rig::link_counters_text(l);
+    const std::size_t width = d.columns > 20 ? static_cast<std::size_t>(d.columns) - 6 : 74;
+    std::string line;
+    bool first = true;
+    const auto flush = [&] {
+      add(fmt::format("{}{}{}  {}", kBold, first ? "link" : "    ", kReset, line));
+      first = false;
+      line.clear();
+    };
+    for (std::size_t pos = 0; pos < text.size();) {
+      std::size_t next = text.find("  ", pos);
+      if (next == std::string::npos) next = text.size();
+      const std::string field = text.substr(pos, next - pos);
+      if (!line.empty() && line.size() + 2 + field.size() > width) flush();
+      line += (line.empty() ? "" : "  ") + field;
+      pos = next == text.size() ? next : next + 2;
+    }
+    if (!line.empty()) flush();
+    add(fmt::format("      lost {}{}{}", l.sets_lost() > 0 ? kRed : "", l.sets_lost(), kReset));
   }
   {
     const rig::TableView& t = ss.table;

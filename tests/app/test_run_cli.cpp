@@ -272,7 +272,7 @@ TEST(RunCli, BadArgumentsAreUsageErrorsNamingTheEntry) {
     Process p({"run", "--no-dashboard", "--duration", "1", "--at", "1:fault 1 wobble"});
     ASSERT_TRUE(p.wait_exit(30s));
     EXPECT_EQ(p.exit_code(), 2);
-    EXPECT_NE(p.err.find("'wobble' is not a fault kind"), std::string::npos) << p.err;
+    EXPECT_NE(p.err.find("unknown fault kind 'wobble'"), std::string::npos) << p.err;
   }
   {
     Process p({"run", "--rig", "/nonexistent/rig.toml", "--no-dashboard"});

@@ -7,7 +7,10 @@
 //                      six estimators and the detector
 //   BM_DashboardFrame  one dashboard frame (render_dashboard), done ~10 times a second on the UI
 //                      thread, never per sample
-// Target: record() under 10 % of one bank update (measured: about 5 %).
+// Target: record() under 15 % of one bank update. Measured 99 ns against 839 ns (12 %, median of
+// 5, 2026-12-16); it was 5 % when it compared each sample with the newest poll, before the truth
+// followed the sample's time (three polls read under sequence locks, the sample queued until the
+// poll after it).
 
 #include <random>
 #include <vector>

@@ -142,7 +142,18 @@ TEST(Session, EveryCommandGetsOneOutcomeOkRefusedOrFailed) {
     s.snapshot(snap);
     return snap.have_stats && snap.stats.isolations >= 1;
   }));
-  EXPECT_EQ(run_command(s, "clear").status, CommandStatus::kOk);
+  const CommandOutcome cleared = run_command(s, "clear");
+  ASSERT_EQ(cleared.status, CommandStatus::kOk);
+  // Re-admit only once the sets processed are clean: the rig answers with the first clean set's
+  // sequence number; 20 sets later (0.1 s at 200 Hz) its output filter has long settled.
+  const std::size_t at = cleared.text.find("from seq ");
+  ASSERT_NE(at, std::string::npos) << cleared.text;
+  const std::uint32_t clean_seq = static_cast<std::uint32_t>(std::stoul(cleared.text.substr(at + 9)));
+  ASSERT_TRUE(eventually([&] {
+    SessionSnapshot snap;
+    s.snapshot(snap);
+    return snap.have_sample && snap.sample.raw.seq >= clean_seq + 20;
+  }));
   EXPECT_EQ(run_command(s, "readmit 2").status, CommandStatus::kOk);
   ASSERT_TRUE(eventually([&] {
     SessionSnapshot snap;

@@ -1,6 +1,8 @@
 // The truth at a sample's time (rig::TableTrack): interpolated between the bracketing polls, at
 // rest only between two resting polls with the same angles, unknown past the newest poll or
 // across a gap in the link.
+#include <cmath>
+
 #include <gtest/gtest.h>
 
 #include "redlab/rig/table_kinematics.hpp"
@@ -37,9 +39,15 @@ TEST(TableTrack, InterpolatesTheAttitudeToTheSampleTimeBetweenTwoPolls) {
   EXPECT_FALSE(t.at_rest);
   EXPECT_NEAR(t.angles.roll_rad, 4.0 * kDegToRad, 1e-12);
   EXPECT_NEAR(t.angles.pitch_rad, -1.6 * kDegToRad, 1e-12);
+  // The force is interpolated between the polls' forces: within (Δθ)²/8 of g of the force at the
+  // interpolated angles (Δθ = 10.8° here: 0.035 rad² / 8 · 9.8 = 0.017 m/s²).
   const Vec3 expected =
       static_specific_force_inB(TableAngles{4.0 * kDegToRad, -1.6 * kDegToRad}, Mat3(Mat3::Identity()));
-  EXPECT_LT((t.f_inB - expected).norm(), 1e-12);
+  const double dtheta = std::hypot(10.0, 4.0) * kDegToRad;
+  EXPECT_LT((t.f_inB - expected).norm(), dtheta * dtheta / 8.0 * kGravity);
+  const Vec3 f0 = static_specific_force_inB(TableAngles{0.0, 0.0}, Mat3(Mat3::Identity()));
+  const Vec3 f1 = static_specific_force_inB(TableAngles{10.0 * kDegToRad, -4.0 * kDegToRad}, Mat3(Mat3::Identity()));
+  EXPECT_LT((t.f_inB - (0.6 * f0 + 0.4 * f1)).norm(), 1e-12);
 }
 
 TEST(TableTrack, AtRestOnlyBetweenTwoRestingPollsWithTheSameAngles) {

@@ -123,7 +123,9 @@ void RunStats::record(const PipelineSnapshot& s) noexcept {
   }
   ++pending_size_;
   resolve(false);
-  view_.publish(stats_);
+  // Consumers look ten times a second; a copy every kPublishEvery sets keeps them within a few
+  // milliseconds and costs the processing thread a fraction of what a copy per set would.
+  if (stats_.samples % kPublishEvery == 0) view_.publish(stats_);
 }
 
 void RunStats::finish() noexcept {

@@ -47,21 +47,6 @@ int sensor_number(const std::string& s, std::string_view command, int sensor_cou
   return v;
 }
 
-struct KindSpec {
-  const char* name;
-  const char* value;  ///< what the value is, or nullptr when the kind takes none
-  Fault (*make)(double value);
-};
-constexpr KindSpec kKinds[] = {
-    {"stuck", nullptr, [](double) { return Fault::stuck(); }},
-    {"dead-zero", nullptr, [](double) { return Fault::dead(DeadLevel::kZeroVolts); }},
-    {"dead-rail", nullptr, [](double) { return Fault::dead(DeadLevel::kHighRail); }},
-    {"bias-step", "bias (m/s²)", [](double v) { return Fault::bias_step(v); }},
-    {"bias-ramp", "rate (m/s²/s)", [](double v) { return Fault::bias_ramp(v); }},
-    {"noise", "factor", [](double v) { return Fault::noise_increase(v); }},
-    {"scale", "factor", [](double v) { return Fault::scale_change(v); }},
-    {"dropout", "probability", [](double v) { return Fault::dropouts(v); }},
-};
 
 }  // namespace
 
@@ -111,31 +96,18 @@ SessionCommand parse_session_command(std::string_view text, int sensor_count) {
       throw SessionCommandError(fmt::format("'{}': usage: fault SENSOR KIND [VALUE]", c.text));
     }
     const int sensor = sensor_number(w[1], c.text, sensor_count);
-    const KindSpec* kind = nullptr;
-    for (const KindSpec& k : kKinds) {
-      if (w[2] == k.name) {
-        kind = &k;
-      }
+    if (w.size() > 4) {
+      throw SessionCommandError(fmt::format("'{}': usage: fault SENSOR KIND [VALUE]", c.text));
     }
-    if (kind == nullptr) {
-      throw SessionCommandError(fmt::format(
-          "'{}': '{}' is not a fault kind; use stuck, dead-zero, dead-rail, bias-step, bias-ramp, noise, scale "
-          "or dropout",
-          c.text, w[2]));
-    }
-    if (kind->value == nullptr && w.size() != 3) {
-      throw SessionCommandError(fmt::format("'{}': {} takes no value", c.text, kind->name));
-    }
-    if (kind->value != nullptr) {
-      if (w.size() != 4) {
-        throw SessionCommandError(fmt::format("'{}': {} needs a value: its {}", c.text, kind->name, kind->value));
-      }
-    }
-    const double value = kind->value != nullptr ? number(w[3], c.text, kind->value) : 0.0;
+    const std::optional<double> value =
+        w.size() == 4 ? std::optional<double>(number(w[3], c.text, "VALUE")) : std::nullopt;
+    std::string error;
+    const std::optional<Fault> fault = parse_fault_words(w[2], value, error);
+    if (!fault) throw SessionCommandError(fmt::format("'{}': {}", c.text, error));
     c.kind = SessionCommand::Kind::kSim;
     c.sim.kind = SimCommand::Kind::kFault;
     c.sim.sensor = sensor - 1;
-    c.sim.fault = kind->make(value);
+    c.sim.fault = *fault;
 
   } else if (verb == "clear") {
     argc_is(0, 1, "clear [SENSOR]");

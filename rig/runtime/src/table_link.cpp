@@ -57,6 +57,10 @@ void TableTrack::write(std::int64_t time_ns, double roll, double pitch, std::uin
   e.time_ns.store(time_ns, std::memory_order_relaxed);
   e.roll_rad.store(roll, std::memory_order_relaxed);
   e.pitch_rad.store(pitch, std::memory_order_relaxed);
+  const Vec3 f = (flags & kGap) != 0U ? Vec3::Zero() : static_specific_force_inB(TableAngles{roll, pitch}, R_BtoT_);
+  e.f_x.store(f.x(), std::memory_order_relaxed);
+  e.f_y.store(f.y(), std::memory_order_relaxed);
+  e.f_z.store(f.z(), std::memory_order_relaxed);
   e.flags.store(flags, std::memory_order_relaxed);
   e.seq.store(s + 2, std::memory_order_release);
   count_.store(n + 1, std::memory_order_release);
@@ -77,6 +81,8 @@ bool TableTrack::read(std::uint64_t index, Poll& out) const noexcept {
     out.time_ns = e.time_ns.load(std::memory_order_relaxed);
     out.roll_rad = e.roll_rad.load(std::memory_order_relaxed);
     out.pitch_rad = e.pitch_rad.load(std::memory_order_relaxed);
+    out.f_inB = Vec3(e.f_x.load(std::memory_order_relaxed), e.f_y.load(std::memory_order_relaxed),
+                     e.f_z.load(std::memory_order_relaxed));
     out.flags = e.flags.load(std::memory_order_relaxed);
     std::atomic_thread_fence(std::memory_order_acquire);
     if (e.seq.load(std::memory_order_relaxed) == before) {
@@ -85,15 +91,6 @@ bool TableTrack::read(std::uint64_t index, Poll& out) const noexcept {
     }
   }
   return false;
-}
-
-TableTruth TableTrack::make_truth(double roll, double pitch, bool at_rest) const noexcept {
-  TableTruth t;
-  t.known = true;
-  t.at_rest = at_rest;
-  t.angles = {roll, pitch};
-  t.f_inB = static_specific_force_inB(t.angles, R_BtoT_);
-  return t;
 }
 
 TableTruth TableTrack::truth_at(std::int64_t time_ns) const noexcept {
@@ -121,8 +118,13 @@ TableTruth TableTrack::truth_at(std::int64_t time_ns) const noexcept {
                            same(before, earlier);
       const bool at_rest = settled && same(earlier, later) && (earlier.flags & kAtRest) != 0U &&
                            (later.flags & kAtRest) != 0U;
-      return make_truth(earlier.roll_rad + w * (later.roll_rad - earlier.roll_rad),
-                        earlier.pitch_rad + w * (later.pitch_rad - earlier.pitch_rad), at_rest);
+      TableTruth t;
+      t.known = true;
+      t.at_rest = at_rest;
+      t.angles = {earlier.roll_rad + w * (later.roll_rad - earlier.roll_rad),
+                  earlier.pitch_rad + w * (later.pitch_rad - earlier.pitch_rad)};
+      t.f_inB = earlier.f_inB + w * (later.f_inB - earlier.f_inB);
+      return t;
     }
     later = earlier;
   }
@@ -133,7 +135,12 @@ TableTruth TableTrack::newest() const noexcept {
   const std::uint64_t n = count_.load(std::memory_order_acquire);
   Poll p{};
   if (n == 0 || !read(n - 1, p) || (p.flags & kGap) != 0U) return {};
-  return make_truth(p.roll_rad, p.pitch_rad, (p.flags & kAtRest) != 0U);
+  TableTruth t;
+  t.known = true;
+  t.at_rest = (p.flags & kAtRest) != 0U;
+  t.angles = {p.roll_rad, p.pitch_rad};
+  t.f_inB = p.f_inB;
+  return t;
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -76,4 +76,40 @@ bool ChannelFaults::any_active() const {
   return std::any_of(active_.begin(), active_.end(), [](bool a) { return a; });
 }
 
+const char* const kFaultWordList =
+    "stuck, dead-zero, dead-rail, bias-step M/S2, bias-ramp M/S2_PER_S, noise FACTOR, scale FACTOR, "
+    "dropout PROBABILITY";
+
+std::optional<Fault> parse_fault_words(std::string_view kind, std::optional<double> value, std::string& error) {
+  struct Word {
+    std::string_view name;
+    const char* unit;  ///< what the value is, or nullptr when the kind takes none
+    Fault (*make)(double value);
+  };
+  static constexpr Word kWords[] = {
+      {"stuck", nullptr, [](double) { return Fault::stuck(); }},
+      {"dead-zero", nullptr, [](double) { return Fault::dead(DeadLevel::kZeroVolts); }},
+      {"dead-rail", nullptr, [](double) { return Fault::dead(DeadLevel::kHighRail); }},
+      {"bias-step", "m/s²", [](double v) { return Fault::bias_step(v); }},
+      {"bias-ramp", "m/s² per s", [](double v) { return Fault::bias_ramp(v); }},
+      {"noise", "factor >= 0", [](double v) { return Fault::noise_increase(v); }},
+      {"scale", "factor >= 0", [](double v) { return Fault::scale_change(v); }},
+      {"dropout", "probability 0..1", [](double v) { return Fault::dropouts(v); }},
+  };
+  for (const Word& w : kWords) {
+    if (w.name != kind) continue;
+    if (w.unit == nullptr && value) {
+      error = std::string(kind) + " takes no value";
+      return std::nullopt;
+    }
+    if (w.unit != nullptr && !value) {
+      error = std::string(kind) + " needs a VALUE (" + w.unit + ")";
+      return std::nullopt;
+    }
+    return w.make(value.value_or(0.0));
+  }
+  error = "unknown fault kind '" + std::string(kind) + "'; use one of " + kFaultWordList;
+  return std::nullopt;
+}
+
 }  // namespace redlab::rig

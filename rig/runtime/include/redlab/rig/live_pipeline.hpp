@@ -155,7 +155,7 @@ class LivePipeline {
     estimators::BankOptions bank{};
     /// Ring slots between the reader and the processing thread (≥ 1).
     int queue_capacity{1024};
-    /// Longest single source.read() (s): bounds how long stop() waits for the reader.
+    /// Longest single source.read(): bounds how long stop() waits for the reader.
     std::chrono::milliseconds read_timeout{50};
     /// dt for the first sample and whenever the device clock does not advance (s).
     double nominal_sample_period_s{0.01};

@@ -10,7 +10,8 @@
 /// (the table link is down) leaves the queue uncounted, as samples_without_truth.
 ///
 /// Threads: record() and finish() belong to the processing thread; they never allocate, lock or
-/// throw. Consumers read the counters with latest() (a never-torn copy, SnapshotChannel) and take
+/// throw. Consumers read the counters with latest() (a never-torn copy, SnapshotChannel, refreshed
+/// every kPublishEvery sets: 4 ms at 2 kHz) and take
 /// the events with next_event() (one consumer: the Session's control thread).
 
 #include <array>
@@ -80,6 +81,8 @@ class RunStats {
  public:
   static constexpr std::size_t kPendingCapacity = 4096;
   static constexpr std::size_t kEventCapacity = 1024;
+  /// latest() is refreshed every this many sets (and by finish()).
+  static constexpr std::uint64_t kPublishEvery = 8;
 
   /// `track`: the table's polled states (nullptr: no truth, errors are never taken).
   explicit RunStats(const TableTrack* track);

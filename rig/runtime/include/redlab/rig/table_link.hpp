@@ -120,17 +120,20 @@ class TableTrack {
     std::atomic<std::int64_t> time_ns{0};
     std::atomic<double> roll_rad{0.0};
     std::atomic<double> pitch_rad{0.0};
+    std::atomic<double> f_x{0.0};  ///< the resting specific force at those angles (m/s²)
+    std::atomic<double> f_y{0.0};
+    std::atomic<double> f_z{0.0};
     std::atomic<std::uint8_t> flags{0};  ///< bit 0: at rest; bit 1: gap (link down)
   };
   struct Poll {
     std::int64_t time_ns{0};
     double roll_rad{0.0};
     double pitch_rad{0.0};
+    Vec3 f_inB{Vec3::Zero()};
     std::uint8_t flags{0};
   };
   bool read(std::uint64_t index, Poll& out) const noexcept;
   void write(std::int64_t time_ns, double roll, double pitch, std::uint8_t flags) noexcept;
-  TableTruth make_truth(double roll, double pitch, bool at_rest) const noexcept;
 
   Mat3 R_BtoT_;
   std::array<Entry, kCapacity> entries_{};

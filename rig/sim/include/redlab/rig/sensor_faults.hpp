@@ -12,6 +12,7 @@
 #include <array>
 #include <cstdint>
 #include <optional>
+#include <string>
 #include <string_view>
 
 namespace redlab::rig {
@@ -74,6 +75,17 @@ std::string_view fault_kind_name(FaultKind kind);
 /// The kind a name stands for, if any (the names above).
 std::optional<FaultKind> parse_fault_kind(std::string_view name);
 std::string_view to_string(FaultStatus status);
+
+/// The fault kinds of the command language (`redlab sim` on stdin, `redlab run --at`, the
+/// dashboard and the window), with their values: "stuck, dead-zero, dead-rail, bias-step M/S2,
+/// bias-ramp M/S2_PER_S, noise FACTOR, scale FACTOR, dropout PROBABILITY".
+extern const char* const kFaultWordList;
+
+/// A fault as the command language writes it: KIND, and VALUE for the kinds that take one
+/// (`value` nullopt when none was given). Returns the fault, or sets `error` to what is wrong
+/// ("unknown fault kind 'x'; use one of …", "stuck takes no value", "bias-step needs a VALUE
+/// (m/s²)") and returns nullopt. The value's range is checked by the rig (ChannelFaults::valid).
+std::optional<Fault> parse_fault_words(std::string_view kind, std::optional<double> value, std::string& error);
 
 /// The set of faults active on one channel, with their parameters.
 class ChannelFaults {
