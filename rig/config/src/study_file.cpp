@@ -1,5 +1,7 @@
 #include "redlab/rig/study_file.hpp"
 
+#include "redlab/estimators/number_text.hpp"
+
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -173,7 +175,7 @@ class Reader {
                            std::to_string(b.sensor_count()) + ")");
   }
 
-  static std::string shortest(double x) { return estimators::shortest_text(x); }
+  static std::string shortest(double x) { return estimators::number_text(x); }
 
   const std::string& source() const { return source_; }
 

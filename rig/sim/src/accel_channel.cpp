@@ -1,5 +1,7 @@
 #include "redlab/rig/accel_channel.hpp"
 
+#include "redlab/estimators/number_text.hpp"
+
 #include <Eigen/Geometry>
 #include <cmath>
 #include <stdexcept>
@@ -119,7 +121,7 @@ AccelChannel::AccelChannel(const AccelChannelParams& params, std::uint64_t noise
       dropout_rng_(dropout_seed),
       last_output_V_(zero_g_output_V(params.reference_supply_V, params.reference_temperature_degC)) {
   if (!(params.f3dB_Hz > 0.0) || !std::isfinite(params.f3dB_Hz)) {
-    throw std::invalid_argument("output filter corner " + std::to_string(params.f3dB_Hz) +
+    throw std::invalid_argument("output filter corner " + estimators::number_text(params.f3dB_Hz) +
                                 " Hz is not a positive frequency");
   }
 }

@@ -48,8 +48,6 @@ class ChannelNoise {
   MatNN R_;
 };
 
-/// Former name of number_text() (number_text.hpp), kept only until rig/ has switched to it.
-inline std::string shortest_text(double x) { return number_text(x); }
 
 /// Throws std::invalid_argument naming `who` when the noise model does not have one entry per
 /// channel of the block.
