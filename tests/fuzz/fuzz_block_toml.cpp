@@ -12,10 +12,10 @@
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string_view text(reinterpret_cast<const char*>(data), size);
   try {
-    const redlab::Block block = redlab::rig::parse_block_toml(text, "fuzz.toml");
+    const redlab::estimators::Block block = redlab::rig::parse_block_toml(text, "fuzz.toml");
     (void)block.channel_count();
   } catch (const redlab::rig::BlockFileError&) {
-  } catch (const redlab::BlockError&) {
+  } catch (const redlab::estimators::BlockError&) {
   }
   return 0;
 }

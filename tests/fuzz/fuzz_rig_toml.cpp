@@ -20,7 +20,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     (void)rig.block.channel_count();
   } catch (const redlab::rig::RigFileError&) {
   } catch (const redlab::rig::BlockFileError&) {
-  } catch (const redlab::BlockError&) {
+  } catch (const redlab::estimators::BlockError&) {
   }
   return 0;
 }

@@ -342,9 +342,11 @@ TEST(Session, AgainstARealPtyBoardAndAModbusTcpTableTheEstimatesMatchTheTruth) {
   s.stop();
   const RunStatsView v = s.final_stats();
   EXPECT_GT(v.samples_with_truth, 150U);
-  // Datasheet-typical ADXL-203 units: 0.0096 m/s² rms per channel. Least squares over the 8
-  // channels of the half-octahedron has an error norm of about σ·√(tr (NᵀN)⁻¹) ≈ 0.0096·√1.5
-  // ≈ 0.012 m/s² rms; 0.02 leaves room for the ADC's quantisation and the seeds.
+  // Datasheet-typical ADXL-203 units: σ = 0.0096 m/s² rms per channel. On the half-octahedron
+  // NᵀN = 8/3·I, so least squares has an error norm of σ·√(tr (NᵀN)⁻¹) = 0.0096·√(9/8) ≈ 0.0102
+  // m/s² rms (measured: 0.0100). Over 150+ samples the rms estimate scatters by a few percent
+  // (even with the output filter's correlation), so 0.02 fails only if the estimates or the
+  // truth are wrong: a truth 0.1° off alone adds 0.017 m/s².
   const ErrorStats& ls = v.error_all[static_cast<std::size_t>(estimators::BankEstimator::kLeastSquares)];
   EXPECT_LT(ls.rms(), 0.02);
 }
@@ -371,10 +373,12 @@ TEST(Session, TheTruthFollowsTheSampleTimeWhenAnotherMasterMovesTheTable) {
   // left out, the 0.7 s rests are counted (less the last poll period and the settling).
   EXPECT_LT(v.samples_with_truth, v.samples * 7 / 10) << v.samples;
   EXPECT_GT(v.samples_with_truth, 700U) << v.samples;
-  // Had a moving sample been taken for rest, the vibration alone (0.05 m/s² rms per axis while
-  // moving) and the attitude's lag would put the worst LS error above 0.05 m/s². At rest its
-  // error norm is ~0.012 m/s² rms (see the test above), so 1000 samples stay below 4 σ ≈ 0.05
-  // only with a margin of ~1.2; the bound is the rest level's 99.99th percentile, 0.04.
+  // At rest the LS error per axis is σ·√(3/8) ≈ 0.0059 m/s² (see the test above), so
+  // |e|²/0.0059² is χ² with 3 degrees of freedom; |e| = 0.04 m/s² is χ² = 46, a probability of
+  // 1e-9 per sample and 1e-6 over the ~1500 samples at rest. A sample taken while the table
+  // moves carries 0.05 m/s² rms of vibration per axis, and an attitude 50 ms stale at 30°/s is
+  // 1.5° off (0.26 m/s²): either would break the bound (measured before the truth followed the
+  // sample's time, with the table polled every 50 ms: 0.05 … 0.21 m/s²).
   const ErrorStats& ls = v.error_all[static_cast<std::size_t>(estimators::BankEstimator::kLeastSquares)];
   EXPECT_LT(ls.max, 0.04) << "rms " << ls.rms() << " over " << ls.n;
 }

@@ -130,14 +130,15 @@ Transition Session::start() {
   bring_up(*table_, failures);
 
   {
+    // running_ changes only under the command mutex: submit() reads it there from any thread.
     const std::lock_guard<std::mutex> lock(command_mutex_);
     stop_requested_ = false;
+    running_ = true;
   }
-  running_ = true;
   control_ = std::thread([this] { control_loop(); });
   if (failures.empty()) return Transition::success();
   std::string all;
-  for (const std::string& f : failures) all += (all.empty() ? "" : "; ") + f;
+  for (const std::string& f : failures) all += (all.empty() ? "" : "\n") + f;  // one line each
   return Transition::failure(all);
 }
 
@@ -163,6 +164,7 @@ void Session::stop() noexcept {
   }
   for (auto& [id, c] : left) finish(id, CommandStatus::kRefused, "the session stopped first", monotonic_now_ns());
   release_events(INT64_MAX);
+  const std::lock_guard<std::mutex> lock(command_mutex_);
   running_ = false;
 }
 
@@ -281,6 +283,13 @@ void Session::execute(std::uint64_t id, SessionCommand& c) {
       return;
     }
     case SessionCommand::Kind::kReadmit: {
+      if (c.sensor >= block().sensor_count()) {
+        finish(id, CommandStatus::kRefused,
+               fmt::format("sensor index {} is not a sensor of this block (0 … {})", c.sensor,
+                           block().sensor_count() - 1),
+               now);
+        return;
+      }
       LivePipeline* p = sensors_->pipeline();
       if (p == nullptr || sensors_->state() != ComponentState::kActive) {
         finish(id, CommandStatus::kRefused, c.text + ": the sensor board link is not running", now);

@@ -194,7 +194,8 @@ Transition TableLink::on_activate() {
   if (!r.ok()) {
     thread_.join();
     controller_.reset();
-    return Transition::failure("tilt table at " + describe(config_.controller.link) + ": " + r.message);
+    // The controller's message names the endpoint and says what to check.
+    return Transition::failure(r.message.rfind("tilt table", 0) == 0 ? r.message : "tilt table: " + r.message);
   }
   return Transition::success();
 }

@@ -26,7 +26,10 @@
 /// Threads: the pipeline's reader and processing threads, the table thread, and the Session's
 /// control thread, which executes commands, collects outcomes and events, checks the components'
 /// health and recovers them. start()/stop() belong to one owning thread; everything else may be
-/// called from any thread.
+/// called from any thread once start() has returned. The control thread waits for a device in two
+/// places only, both bounded: the answer of a simulated-rig child (2.5 s at most) and a table's
+/// reconnection attempt while the table is in error (the link's connect timeout, 1 s by default,
+/// every 2 s); commands queued meanwhile run right after.
 
 #include <atomic>
 #include <chrono>
@@ -141,7 +144,7 @@ class Session {
   Session& operator=(const Session&) = delete;
 
   /// Starts the session clock and brings the components up in order. Returns kOk when all came
-  /// up; kFailed naming each component that did not (the others run: a failed table leaves the
+  /// up; kFailed naming each component that did not, one line each (the others run: a failed table leaves the
   /// sensors streaming). A simulated rig that fails stops the bring-up there.
   Transition start();
   /// Stops the control thread and brings the components down in reverse order; pending commands
