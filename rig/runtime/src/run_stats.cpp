@@ -19,19 +19,6 @@ double ErrorStats::rms() const noexcept { return n == 0 ? 0.0 : std::sqrt(sum_sq
 
 RunStats::RunStats(const TableTrack* track) : track_(track), pending_(kPendingCapacity) {}
 
-void RunStats::reset() noexcept {
-  stats_ = {};
-  pending_head_ = 0;
-  pending_size_ = 0;
-  resolved_isolations_ = 0;
-  previous_ = est::FdiState::kBlind;
-  first_ = true;
-  FdiEvent drop;
-  while (events_.try_pop(drop)) {
-  }
-  view_.reset();
-}
-
 void RunStats::push_event(const FdiEvent& e) noexcept {
   if (!events_.try_push(e)) ++stats_.events_dropped;
 }

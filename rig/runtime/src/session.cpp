@@ -61,7 +61,6 @@ void Session::bring_up(Component& c, std::vector<std::string>& failures) {
   Transition t = c.configure();
   if (t.ok()) t = c.activate();
   if (!t.ok()) failures.push_back(t.message);
-  last_states_[c.name()] = c.state();
   if (c.state() == ComponentState::kActive) {
     stage(monotonic_now_ns(), SessionEvent{0, 0.0, SessionEvent::Kind::kComponent, c.name(), "active", 0,
                                            CommandStatus::kOk, std::nullopt});
@@ -93,7 +92,8 @@ Transition Session::start() {
     t0_ns_ = monotonic_now_ns();
   }
 
-  // 2. The sensor board.
+  // 2. The sensor board. The table link is made (not yet brought up) first: the statistics the
+  // board's processing thread feeds read the table's polls.
   LivePipeline::Config pc = config_.pipeline;
   TableLinkConfig tc = config_.table;
   if (sim_) {
@@ -417,7 +417,6 @@ void Session::check_components() {
                                                CommandStatus::kOk, std::nullopt});
       }
     }
-    last_states_[c->name()] = c->state();
   }
 }
 

@@ -324,7 +324,6 @@ void TableLink::poll_once() {
   const std::int64_t stamp = sent + (received - sent) / 2;
   if (polled.ok()) {
     track_.push(stamp, status);
-    if (resting(status)) resting_polls_.fetch_add(1, std::memory_order_release);
     if (was_moving_ && !status.moving && !status.homing) {
       was_moving_ = false;
       if (status.in_position && status.homed) {

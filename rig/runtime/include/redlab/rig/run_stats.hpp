@@ -92,8 +92,6 @@ class RunStats {
   /// Processing thread (or any thread once processing stopped): takes the errors of the samples
   /// whose truth is known by now, and counts the rest as without truth.
   void finish() noexcept;
-  /// Clears everything (only while processing is stopped).
-  void reset() noexcept;
 
   /// Control thread: the next FDI event, in order.
   bool next_event(FdiEvent& out) noexcept { return events_.try_pop(out); }

@@ -220,7 +220,6 @@ class Session {
   mutable std::mutex log_mutex_;
   std::vector<SessionEvent> log_;
 
-  std::map<std::string, ComponentState> last_states_;  ///< control thread
   std::map<std::string, std::int64_t> error_since_ns_;  ///< control thread: when a component failed
   std::thread control_;
 };

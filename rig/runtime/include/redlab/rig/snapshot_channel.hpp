@@ -56,9 +56,6 @@ class SnapshotChannel {
   /// Values published so far.
   [[nodiscard]] std::uint64_t count() const noexcept { return published_.load(std::memory_order_acquire); }
 
-  /// Forgets the published value (the writer only, while no reader runs: between runs).
-  void reset() noexcept { latest_.store(-1, std::memory_order_seq_cst); }
-
  private:
   struct Buffer {
     mutable std::atomic<int> readers{0};

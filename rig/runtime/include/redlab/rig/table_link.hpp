@@ -169,8 +169,6 @@ class TableLink final : public Component {
   void request(TableRequest r);
   [[nodiscard]] TableView view() const;
   [[nodiscard]] const TableTrack& track() const noexcept { return track_; }
-  /// Polls so far whose status was homed and at rest (any thread).
-  [[nodiscard]] std::uint64_t resting_polls() const noexcept { return resting_polls_.load(std::memory_order_acquire); }
 
  private:
   Transition on_configure() override;
@@ -194,7 +192,6 @@ class TableLink final : public Component {
   TableView view_;
   bool stop_requested_{false};
   std::thread thread_;
-  std::atomic<std::uint64_t> resting_polls_{0};
 
   // Thread state
   bool connected_{false};
