@@ -1,6 +1,8 @@
 // `redlab analyze` as a user runs it: the built binary, its exit code, its stdout and stderr.
 // The JSON fields checked are the ones app/docs/analyze.md documents.
 #include <gtest/gtest.h>
+
+#include "redlab_cli.hpp"
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -14,48 +16,9 @@
 
 namespace {
 
-struct RunResult {
-  int exit_code{-1};
-  std::string out;  ///< stdout
-  std::string err;  ///< stderr
-};
+using RunResult = redlab::test::CliResult;
 
-std::string slurp(std::FILE* f) {
-  std::string text;
-  std::array<char, 4096> buf{};
-  std::size_t n = 0;
-  while ((n = std::fread(buf.data(), 1, buf.size(), f)) > 0) {
-    text.append(buf.data(), n);
-  }
-  return text;
-}
-
-/// Runs `redlab <args>` through the shell; stderr goes to a temporary file so that the two
-/// streams stay apart.
-RunResult run(const std::string& args) {
-  std::string err_path = testing::TempDir() + "redlab_analyze_cli_XXXXXX";
-  const int fd = mkstemp(err_path.data());
-  EXPECT_GE(fd, 0) << err_path;
-  RunResult r;
-  if (fd < 0) {
-    return r;
-  }
-  close(fd);
-  const std::string cmd = std::string("'") + REDLAB_BINARY + "' " + args + " 2>'" + err_path + "'";
-  std::FILE* pipe = popen(cmd.c_str(), "r");
-  EXPECT_NE(pipe, nullptr) << cmd;
-  if (pipe != nullptr) {
-    r.out = slurp(pipe);
-    const int status = pclose(pipe);
-    r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  }
-  if (std::FILE* err = std::fopen(err_path.c_str(), "r")) {
-    r.err = slurp(err);
-    std::fclose(err);
-  }
-  std::remove(err_path.c_str());
-  return r;
-}
+RunResult run(const std::string& args) { return redlab::test::run_cli(REDLAB_BINARY, args); }
 
 nlohmann::json parse_json(const RunResult& r) {
   EXPECT_EQ(r.exit_code, 0) << r.err;

@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "redlab_cli.hpp"
 #include "suggest.hpp"
 
 namespace {
@@ -74,43 +75,9 @@ TEST(CliSuggest, ATieGoesToTheFirstCandidate) {
 
 // ---------------------------------------------------------------- the binary
 
-struct RunResult {
-  int exit_code{-1};
-  std::string out;
-  std::string err;
-};
+using RunResult = redlab::test::CliResult;
 
-std::string slurp(std::FILE* f) {
-  std::string text;
-  std::array<char, 4096> buf{};
-  std::size_t n = 0;
-  while ((n = std::fread(buf.data(), 1, buf.size(), f)) > 0) text.append(buf.data(), n);
-  return text;
-}
-
-/// Runs `redlab <args>` through the shell, stdin from /dev/null, stderr kept apart.
-RunResult run(const std::string& args) {
-  std::string err_path = testing::TempDir() + "redlab_cli_errors_XXXXXX";
-  const int fd = mkstemp(err_path.data());
-  EXPECT_GE(fd, 0) << err_path;
-  RunResult r;
-  if (fd < 0) return r;
-  close(fd);
-  const std::string cmd = std::string("'") + REDLAB_BINARY + "' " + args + " </dev/null 2>'" + err_path + "'";
-  std::FILE* pipe = popen(cmd.c_str(), "r");
-  EXPECT_NE(pipe, nullptr) << cmd;
-  if (pipe != nullptr) {
-    r.out = slurp(pipe);
-    const int status = pclose(pipe);
-    r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  }
-  if (std::FILE* err = std::fopen(err_path.c_str(), "r")) {
-    r.err = slurp(err);
-    std::fclose(err);
-  }
-  std::remove(err_path.c_str());
-  return r;
-}
+RunResult run(const std::string& args) { return redlab::test::run_cli(REDLAB_BINARY, args); }
 
 TEST(CliErrors, AMisspelledSubcommandGetsTheNearestOne) {
   const RunResult r = run("analyse n4-octa");

@@ -1,6 +1,8 @@
 // `redlab study` as a user runs it: --list, a built-in study with few runs into a directory, and
 // what the report, the tables and the plots hold; bad arguments and files are refused by name.
 #include <gtest/gtest.h>
+
+#include "redlab_cli.hpp"
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -16,12 +18,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-struct RunResult {
-  int exit_code{-1};
-  std::string out;
-  std::string err;
-};
-
 std::string read_file(const fs::path& p) {
   std::ifstream in(p, std::ios::binary);
   std::ostringstream s;
@@ -29,19 +25,9 @@ std::string read_file(const fs::path& p) {
   return s.str();
 }
 
-/// Runs `redlab <args>`; stdout and stderr go to files so the two stay apart.
-RunResult run(const std::string& args) {
-  const fs::path dir = fs::path(testing::TempDir()) / ("study_cli_" + std::to_string(::getpid()));
-  fs::create_directories(dir);
-  const std::string cmd = std::string("'") + REDLAB_BINARY + "' " + args + " >'" + (dir / "out").string() +
-                          "' 2>'" + (dir / "err").string() + "'";
-  RunResult r;
-  const int status = std::system(cmd.c_str());
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  r.out = read_file(dir / "out");
-  r.err = read_file(dir / "err");
-  return r;
-}
+using RunResult = redlab::test::CliResult;
+
+RunResult run(const std::string& args) { return redlab::test::run_cli(REDLAB_BINARY, args); }
 
 std::vector<std::string> lines(const std::string& text) {
   std::vector<std::string> out;

@@ -2,6 +2,8 @@
 // test process on an ephemeral loopback port, and over Modbus RTU through a pty "null-modem
 // cable". Checks exit codes, what is printed, and what the table actually did.
 #include <gtest/gtest.h>
+
+#include "redlab_cli.hpp"
 #include <fcntl.h>
 #include <poll.h>
 #include <pty.h>
@@ -22,42 +24,9 @@
 namespace redlab::rig {
 namespace {
 
-struct RunResult {
-  int exit_code{-1};
-  std::string out;
-  std::string err;
-};
+using RunResult = redlab::test::CliResult;
 
-std::string slurp(std::FILE* f) {
-  std::string text;
-  std::array<char, 4096> buf{};
-  std::size_t n = 0;
-  while ((n = std::fread(buf.data(), 1, buf.size(), f)) > 0) {
-    text.append(buf.data(), n);
-  }
-  return text;
-}
-
-RunResult run(const std::string& args) {
-  std::string err_path = testing::TempDir() + "redlab_table_cli_XXXXXX";
-  const int fd = mkstemp(err_path.data());
-  EXPECT_GE(fd, 0);
-  close(fd);
-  RunResult r;
-  const std::string cmd = std::string("'") + REDLAB_BINARY + "' " + args + " 2>'" + err_path + "'";
-  std::FILE* pipe = popen(cmd.c_str(), "r");
-  if (pipe != nullptr) {
-    r.out = slurp(pipe);
-    const int status = pclose(pipe);
-    r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  }
-  if (std::FILE* err = std::fopen(err_path.c_str(), "r")) {
-    r.err = slurp(err);
-    std::fclose(err);
-  }
-  std::remove(err_path.c_str());
-  return r;
-}
+RunResult run(const std::string& args) { return redlab::test::run_cli(REDLAB_BINARY, args); }
 
 void expect_has(const std::string& text, const std::string& part) {
   EXPECT_NE(text.find(part), std::string::npos) << "missing '" << part << "' in:\n" << text;
