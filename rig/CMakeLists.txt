@@ -65,6 +65,7 @@ add_library(redlab_rig_runtime
   runtime/src/sim_component.cpp
   runtime/src/run_stats.cpp
   runtime/src/session_command.cpp
+  runtime/src/sample_tap.cpp
   runtime/src/session.cpp
   runtime/src/session_setup.cpp)
 add_library(redlab::rig_runtime ALIAS redlab_rig_runtime)

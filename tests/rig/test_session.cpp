@@ -255,6 +255,51 @@ TEST(Session, ThreeConsumersReadAtOnceWithoutStallingAcquisition) {
   EXPECT_EQ(s.final_stats().samples, l.sets_processed);
 }
 
+TEST(Session, ATapGetsEverySetInOrderAndOneClosedWhileStreamingIsNoLongerFed) {
+  Session s(simulated(2000.0));
+  std::shared_ptr<SampleTap> whole = s.open_tap();  // before start: from the first set
+  ASSERT_NE(whole, nullptr);
+  ASSERT_TRUE(s.start().ok());
+  // Open and close taps while the pipeline streams at 2 kHz (TSan checks the hand-over).
+  for (int i = 0; i < 50; ++i) {
+    std::shared_ptr<SampleTap> t = s.open_tap();
+    ASSERT_NE(t, nullptr);
+    std::this_thread::sleep_for(2ms);
+    s.close_tap(t);
+    const std::uint64_t after_close = t->delivered();
+    std::this_thread::sleep_for(2ms);
+    EXPECT_EQ(t->delivered(), after_close) << "a closed tap was still fed";
+  }
+  std::vector<daq::RawSample> got;
+  daq::RawSample r;
+  const auto end = std::chrono::steady_clock::now() + 1500ms;
+  while (std::chrono::steady_clock::now() < end) {
+    while (whole->pop(r)) got.push_back(r);
+    std::this_thread::sleep_for(20ms);
+  }
+  s.stop();
+  while (whole->pop(r)) got.push_back(r);
+  SessionSnapshot snap;
+  s.snapshot(snap);
+  EXPECT_EQ(whole->dropped(), 0U);
+  // Every set the pipeline processed reached the tap, once, in the board's order.
+  EXPECT_EQ(got.size(), snap.link.sets_processed);
+  ASSERT_GT(got.size(), 2000U);
+  std::uint64_t missing = 0;
+  for (std::size_t i = 1; i < got.size(); ++i) {
+    ASSERT_NE(got[i].seq, got[i - 1].seq) << "a set reached the tap twice";
+    missing += static_cast<std::uint32_t>(got[i].seq - got[i - 1].seq - 1U);
+    EXPECT_GE(got[i].host_time_ns, got[i - 1].host_time_ns);
+  }
+  // A hole can only be a set the link lost before processing (counted there), never one the tap skipped.
+  EXPECT_LE(missing, snap.link.sets_lost());
+  // All kSlots taps can be open at once; one more is refused.
+  std::vector<std::shared_ptr<SampleTap>> many;
+  for (int i = 1; i < SampleTaps::kSlots; ++i) many.push_back(s.open_tap());
+  for (const auto& t : many) EXPECT_NE(t, nullptr);
+  EXPECT_EQ(s.open_tap(), nullptr);
+}
+
 TEST(Session, TheSensorsStreamWhileTheTableCannotBeReachedAndTheTableRecoversByItself) {
   SimRigConfig rc;
   rc.modbus_port = 0;

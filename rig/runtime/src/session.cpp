@@ -106,7 +106,11 @@ Transition Session::start() {
   table_ = std::make_unique<TableLink>(std::move(tc));
   stats_ = std::make_unique<RunStats>(&table_->track());
   RunStats* stats = stats_.get();
-  pc.on_snapshot = [stats](const PipelineSnapshot& s) { stats->record(s); };
+  SampleTaps* taps = taps_.get();
+  pc.on_snapshot = [stats, taps](const PipelineSnapshot& s) {
+    stats->record(s);
+    taps->publish(s.raw);
+  };
   std::function<std::unique_ptr<SampleSource>()> make_source;
   if (sim_) {
     make_source = [device = endpoints.serial_device]() -> std::unique_ptr<SampleSource> {
@@ -452,6 +456,11 @@ void Session::snapshot(SessionSnapshot& out) const {
   }
   const std::lock_guard<std::mutex> lock(log_mutex_);
   out.events = log_.size();
+}
+
+TableTruth Session::truth_at(std::int64_t host_time_ns) const noexcept {
+  if (!table_) return TableTruth{};
+  return table_->track().truth_at(host_time_ns);
 }
 
 RunStatsView Session::final_stats() const {

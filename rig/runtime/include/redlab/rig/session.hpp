@@ -49,6 +49,7 @@
 #include "redlab/daq/serial_port.hpp"
 #include "redlab/rig/live_pipeline.hpp"
 #include "redlab/rig/run_stats.hpp"
+#include "redlab/rig/sample_tap.hpp"
 #include "redlab/rig/sample_source.hpp"
 #include "redlab/rig/sensor_link.hpp"
 #include "redlab/rig/session_command.hpp"
@@ -176,6 +177,16 @@ class Session {
   /// The final run statistics (after stop()).
   [[nodiscard]] RunStatsView final_stats() const;
 
+  /// A tap receiving every raw sample set processed from now on (sample_tap.hpp); null when
+  /// SampleTaps::kSlots taps are open. Any thread, also before start().
+  std::shared_ptr<SampleTap> open_tap() { return taps_->open(); }
+  /// Stops feeding `tap` (any thread).
+  void close_tap(const std::shared_ptr<SampleTap>& tap) noexcept { taps_->close(tap); }
+  /// The table's state at a sample set's host time (CLOCK_MONOTONIC ns), interpolated between
+  /// its polls (table_link.hpp): known = false until the poll after it has arrived, or when
+  /// there is no table. Any thread once start() has returned.
+  [[nodiscard]] TableTruth truth_at(std::int64_t host_time_ns) const noexcept;
+
  private:
   struct Staged {
     std::int64_t time_ns;
@@ -200,6 +211,7 @@ class Session {
   std::unique_ptr<SensorLink> sensors_;
   std::unique_ptr<TableLink> table_;
   std::unique_ptr<RunStats> stats_;
+  std::unique_ptr<SampleTaps> taps_{std::make_unique<SampleTaps>()};
 
   // Commands (submit → control thread) and their outcomes.
   mutable std::mutex command_mutex_;
