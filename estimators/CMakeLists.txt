@@ -38,3 +38,9 @@ target_sources(redlab_estimators PRIVATE
   src/spectrum.cpp)
 # -- study: Monte Carlo --
 target_sources(redlab_estimators PRIVATE src/study.cpp src/study_claims.cpp)
+# -- calibration --
+target_sources(redlab_estimators PRIVATE src/calibration.cpp)
+# -- calibration: table-free --
+target_sources(redlab_estimators PRIVATE src/table_free_calibration.cpp)
+# -- noise --
+target_sources(redlab_estimators PRIVATE src/noise.cpp)

@@ -24,3 +24,15 @@ redlab_set_warnings(bench_run_stats)
 add_executable(bench_study bench_study.cpp)
 target_link_libraries(bench_study PRIVATE redlab::rig redlab::estimators benchmark::benchmark)
 redlab_set_warnings(bench_study)
+# -- calibration: fit --
+add_executable(bench_calibration_fit bench_calibration_fit.cpp)
+target_link_libraries(bench_calibration_fit PRIVATE redlab::estimators benchmark::benchmark)
+redlab_set_warnings(bench_calibration_fit)
+# -- calibration: table-free --
+add_executable(bench_table_free bench_table_free.cpp)
+target_link_libraries(bench_table_free PRIVATE redlab::estimators benchmark::benchmark)
+redlab_set_warnings(bench_table_free)
+# -- calibration: Allan deviation --
+add_executable(bench_allan bench_allan.cpp)
+target_link_libraries(bench_allan PRIVATE redlab::estimators benchmark::benchmark)
+redlab_set_warnings(bench_allan)

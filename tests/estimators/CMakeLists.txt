@@ -43,3 +43,15 @@ redlab_add_test(test_estimators_signals_allocations
 redlab_add_test(test_estimators_study
   SOURCES test_study.cpp test_study_claims.cpp
   LIBS redlab::estimators)
+# -- calibration tests --
+redlab_add_test(test_estimators_calibration
+  SOURCES test_calibration.cpp
+  LIBS redlab::estimators)
+# -- noise tests --
+redlab_add_test(test_estimators_noise
+  SOURCES test_noise.cpp
+  LIBS redlab::estimators)
+# -- calibration: table-free tests --
+redlab_add_test(test_estimators_table_free
+  SOURCES test_table_free_calibration.cpp
+  LIBS redlab::estimators)

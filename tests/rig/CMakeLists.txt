@@ -57,3 +57,7 @@ redlab_add_test(test_rig_study_file
 redlab_add_test(test_rig_session
   SOURCES test_component.cpp test_table_track.cpp test_session.cpp
   LIBS redlab::rig)
+# -- noise: checks against the simulator --
+redlab_add_test(test_rig_noise_sim
+  SOURCES test_noise_sim.cpp
+  LIBS redlab::rig_sim)
