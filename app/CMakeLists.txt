@@ -27,3 +27,9 @@ target_sources(redlab_app PRIVATE
 # -- study --
 target_sources(redlab_app PRIVATE study_command.cpp study/report.cpp)
 target_link_libraries(redlab_app PRIVATE redlab::gui)
+# -- cal --
+target_sources(redlab_app PRIVATE cal_command.cpp)
+# -- calibrate --
+target_sources(redlab_app PRIVATE calibrate_command.cpp)
+# -- noise --
+target_sources(redlab_app PRIVATE noise_command.cpp)

@@ -12,6 +12,12 @@ void add_all_commands(CLI::App& app) {
   add_table_command(app);
   // -- study --
   add_study_command(app);
+  // -- calibrate --
+  add_calibrate_command(app);
+  // -- cal --
+  add_cal_command(app);
+  // -- noise --
+  add_noise_command(app);
 }
 
 }  // namespace redlab::app

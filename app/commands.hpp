@@ -25,6 +25,18 @@ void add_table_command(CLI::App& app);
 /// `redlab study NAME|FILE --out DIR`: the Monte Carlo comparison (app/docs/study.md).
 void add_study_command(CLI::App& app);
 
+// -- cal --
+/// `redlab cal show FILE`, `redlab cal diff A B`: calibration files (app/docs/cal.md).
+void add_cal_command(CLI::App& app);
+
+// -- calibrate --
+/// `redlab calibrate ...`: the calibration wizard on the tilt table (app/docs/calibrate.md).
+void add_calibrate_command(CLI::App& app);
+
+// -- noise --
+/// `redlab noise ... --out FILE`: noise characterisation of a still capture (app/docs/noise.md).
+void add_noise_command(CLI::App& app);
+
 /// Builds the whole command line.
 void add_all_commands(CLI::App& app);
 

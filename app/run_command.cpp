@@ -20,9 +20,11 @@
 #include "command_errors.hpp"
 #include "commands.hpp"
 #include "redlab/rig/live_pipeline.hpp"
+#include "redlab/rig/plan_file.hpp"
 #include "redlab/rig/rig_file.hpp"
 #include "redlab/rig/session.hpp"
 #include "redlab/rig/session_setup.hpp"
+#include "redlab/rig/table_profile.hpp"
 #include "redlab/rig/table_text.hpp"
 #include "run/dashboard.hpp"
 #include "run/terminal.hpp"
@@ -42,14 +44,17 @@ struct RunArgs {
   double duration_s{0.0};
   bool no_dashboard{false};
   std::vector<std::string> at;
+  std::string profile;
   std::uint64_t seed{1};
   bool nominal{false};
   bool unit_spread{false};
+  std::string cal;  ///< --cal FILE: calibration file; overrides the rig file's `calibration` key
   CLI::Option* rig_opt{nullptr};
   CLI::Option* block_opt{nullptr};
   CLI::Option* rate_opt{nullptr};
   CLI::Option* duration_opt{nullptr};
   CLI::Option* seed_opt{nullptr};
+  CLI::Option* profile_opt{nullptr};
 };
 
 /// The fault kinds the dashboard's `f` key cycles through, with the value it uses for each.
@@ -139,10 +144,11 @@ rig::SessionConfig session_config(const RunArgs& a) {
       o.seed = a.seed;
       o.unit_spread = a.unit_spread;
       o.nominal = a.nominal;
+      o.calibration = a.cal;
       o.exe = "/proc/self/exe";
       return rig::simulated_session_config(o);
     }
-    return rig::rig_session_config(rig::load_rig_file(a.rig));
+    return rig::rig_session_config(rig::load_rig_file(a.rig), a.cal);
   } catch (const rig::SessionSetupError& e) {
     throw UsageError(e.what());
   } catch (const rig::RigFileError& e) {
@@ -177,6 +183,31 @@ std::vector<rig::ScheduledCommand> parse_schedule(const RunArgs& a, int sensor_c
   std::stable_sort(schedule.begin(), schedule.end(),
                    [](const rig::ScheduledCommand& x, const rig::ScheduledCommand& y) { return x.at_s < y.at_s; });
   return schedule;
+}
+
+/// The --profile FILE player, its positions checked against the rig file's limits (or the simulated
+/// table's) before anything starts; the table checks its own published limits on every move.
+std::optional<rig::TableProfilePlayer> load_profile(const RunArgs& a, const rig::SessionConfig& config) {
+  if (a.profile_opt->count() == 0) return std::nullopt;
+  rig::PlanFile plan;
+  try {
+    plan = rig::load_plan_file(a.profile);
+  } catch (const rig::PlanFileError& e) {
+    throw UsageError(e.what());
+  }
+  const bool simulated = !std::holds_alternative<std::monostate>(config.sim);
+  std::optional<rig::TableLimits> limits;
+  if (simulated) limits = rig::TableModelConfig{}.limits;
+  if (config.table.rig_table && config.table.rig_table->limits) limits = config.table.rig_table->limits;
+  if (limits) {
+    const std::vector<std::string> problems = rig::plan_limit_problems(plan.positions, *limits);
+    if (!problems.empty()) {
+      std::string all = "--profile: the table cannot play this profile:";
+      for (const std::string& p : problems) all += "\n  " + p;
+      throw UsageError(all);
+    }
+  }
+  return rig::TableProfilePlayer(std::move(plan.positions));
 }
 
 /// What the run has taken from the session's log: the lines it shows, the FDI events for the
@@ -311,6 +342,7 @@ ExitCode run(const RunArgs& a) {
     throw UsageError(fmt::format("--duration {} must be a positive number of seconds", a.duration_s));
   }
   std::vector<rig::ScheduledCommand> schedule = parse_schedule(a, config.pipeline.block.sensor_count(), simulated);
+  std::optional<rig::TableProfilePlayer> profile = load_profile(a, config);
 
   // The dashboard takes over the terminal before anything slow starts, so a Ctrl-C during
   // start-up already finds it in raw mode and restores it.
@@ -370,6 +402,18 @@ ExitCode run(const RunArgs& a) {
       }
     }
     log.take(session);
+    if (profile) {
+      std::vector<std::string> lines;
+      profile->step(session, snap, lines);
+      for (const std::string& l : lines) log.show(l);
+      if (profile->status().phase == rig::TableProfilePlayer::Phase::kFailed) {
+        end_reason = profile->status().message;
+        exit_code = kExitFailure;
+        break;
+      }
+      // Without --duration the run ends when the profile has played.
+      if (profile->finished() && a.duration_opt->count() == 0) break;
+    }
 
     if (!terminal) {
       if (t >= next_status_s) {
@@ -450,9 +494,16 @@ void add_run_command(CLI::App& app) {
   CLI::Option* nominal = cmd->add_flag(
       "--nominal", args->nominal, "with --unit-spread: use the datasheet conversion instead of the unit parameters");
   nominal->needs(spread);
+  cmd->add_option("--cal", args->cal,
+                  "calibration file to convert with (rig/docs/calibration-file.md); with --rig it overrides the rig "
+                  "file's calibration key");
   args->duration_opt = cmd->add_option("--duration", args->duration_s, "stop after SECONDS");
   cmd->add_flag("--no-dashboard", args->no_dashboard, "headless: a status line a second and a summary at the end");
   cmd->add_option("--at", args->at, "\"T:COMMAND\": run COMMAND at T seconds (repeatable; see app/docs/run.md)");
+  args->profile_opt = cmd->add_option(
+      "--profile", args->profile,
+      "play a table profile: the positions and dwells of a plan file (rig/docs/plan-file.md); without --duration "
+      "the run ends when it has played");
   args->rig_opt->excludes(args->block_opt)->excludes(args->rate_opt)->excludes(args->seed_opt)->excludes(spread)->excludes(nominal);
   cmd->callback([args] { run_subcommand("run", [&] { return run(*args); }); });
 }

@@ -6,6 +6,7 @@
 #include <sys/signalfd.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <charconv>
 #include <cmath>
@@ -26,7 +27,10 @@
 #include "commands.hpp"
 #include "redlab/estimators/block.hpp"
 #include "redlab/estimators/number_text.hpp"
+#include "redlab/estimators/calibration.hpp"
 #include "redlab/rig/block_file.hpp"
+#include "redlab/rig/live_pipeline.hpp"
+#include "redlab/rig/sim_calibration.hpp"
 #include "redlab/rig/sim_rig.hpp"
 
 namespace redlab::app {
@@ -46,6 +50,8 @@ struct SimArgs {
   bool rtu{false};
   std::string link;
   bool unit_spread{false};
+  bool describe_units{false};
+  double table_speed_deg_s{0.0};  ///< 0: the simulated table's default top speed
 };
 
 using estimators::number_text;
@@ -93,7 +99,73 @@ rig::SimRigConfig make_config(const SimArgs& a) {
     c.can_base_id = parse_base_id(a.can_base_id);
   }
   c.serial_link = a.link;
+  if (a.table_speed_deg_s != 0.0) {
+    if (!(a.table_speed_deg_s > 0.0) || a.table_speed_deg_s > 600.0) {
+      throw UsageError(fmt::format("--table-speed {} is out of range; give the table's top speed in °/s, above 0 and "
+                                   "at most 600 (the speed register's reach)",
+                                   number_text(a.table_speed_deg_s)));
+    }
+    c.table.limits.max_speed_rad_s = a.table_speed_deg_s * kDegToRad;
+    c.table.home_speed_rad_s = std::min(c.table.home_speed_rad_s, c.table.limits.max_speed_rad_s);
+  }
   return c;
+}
+
+// ---------------------------------------------------------------- --describe-units
+
+std::string vec_text(const Vec3& v) {
+  return fmt::format("[{}, {}, {}]", number_text(v.x()), number_text(v.y()), number_text(v.z()));
+}
+
+/// The simulated units' true parameters, in the calibration file's field names
+/// (rig/docs/calibration-file.md): what a perfect calibration of this rig would find.
+void describe_units(const SimArgs& a) {
+  const rig::SimRigConfig config = make_config(a);
+  const estimators::Block& block = config.block;
+  const std::vector<rig::SensorModel> models(static_cast<std::size_t>(block.sensor_count()), rig::SensorModel::kAdxl203);
+  // With --unit-spread the simulator's twin (sim_truth_calibration); without it every unit is at
+  // its datasheet typical values, so the nominal conversion and axes are the truth.
+  std::vector<rig::NominalConversion> conversion;
+  std::vector<Vec3> axes;
+  VecN variance_mps2(block.channel_count());
+  if (a.unit_spread) {
+    const rig::SimTruthCalibration truth = rig::sim_truth_calibration(block, models, a.seed, config.temperature_degC);
+    conversion = truth.conversion;
+    for (int c = 0; c < block.channel_count(); ++c) {
+      axes.push_back(truth.block.axis_inB(c));
+      variance_mps2(c) = truth.noise.R()(c, c);
+    }
+  } else {
+    conversion = rig::nominal_conversions(block, models);
+    const estimators::ChannelNoise noise = rig::nominal_channel_noise(block, models);
+    for (int c = 0; c < block.channel_count(); ++c) {
+      axes.push_back(block.axis_inB(c));
+      variance_mps2(c) = noise.R()(c, c);
+    }
+  }
+  std::string out = fmt::format(
+      "# The simulated units' true parameters (redlab sim --describe-units): {}, seed {}, {} °C, nominal "
+      "supply.\n# Field names as in a calibration file (rig/docs/calibration-file.md): counts, m/s², radians.\n",
+      a.unit_spread ? "ADXL-203 units as manufactured (--unit-spread)" : "datasheet-typical ADXL-203 units", a.seed,
+      number_text(config.temperature_degC));
+  out += fmt::format("block = \"{}\"\nseed = {}\nunit_spread = {}\ntemperature_degC = {}\n", block.name(), a.seed,
+                     a.unit_spread ? "true" : "false", number_text(config.temperature_degC));
+  for (int c = 0; c < block.channel_count(); ++c) {
+    const rig::NominalConversion& conv = conversion[static_cast<std::size_t>(c)];
+    const double k = 1.0 / conv.scale_mps2_per_count;
+    const Vec3& n0 = block.axis_inB(c);
+    const Vec3& n = axes[static_cast<std::size_t>(c)];
+    const estimators::AxisParameters tilt = estimators::axis_parameters(k * n, n0);
+    out += fmt::format("\n[[channel]]\nlabel = \"{}\"\nnominal_axis_inB = {}\n", block.channel_label(c), vec_text(n0));
+    out += fmt::format("scale_counts_per_mps2 = {}\nbias_counts = {}\naxis_inB = {}\n", number_text(k),
+                       number_text(conv.offset_counts), vec_text(n));
+    out += fmt::format("tilt_u_rad = {}\ntilt_w_rad = {}\nmisalignment_rad = {}\n", number_text(tilt.tilt_u_rad),
+                       number_text(tilt.tilt_w_rad), number_text(std::acos(std::clamp(n.dot(n0), -1.0, 1.0))));
+    // Noise: the sensor's white noise through its output filter plus the ADC's quantisation.
+    out += fmt::format("noise_rms_counts = {}\n", number_text(std::sqrt(variance_mps2(c)) * k));
+  }
+  std::fputs(out.c_str(), stdout);
+  std::fflush(stdout);
 }
 
 std::string address_with_port(const std::string& address, std::uint16_t port) {
@@ -254,6 +326,10 @@ int termination_signals() {
 }
 
 void run(const SimArgs& args) {
+  if (args.describe_units) {
+    describe_units(args);
+    return;
+  }
   rig::SimRigConfig config = make_config(args);
   std::unique_ptr<rig::SimulatedRig> rig;
   try {
@@ -359,6 +435,10 @@ void add_sim_command(CLI::App& app) {
   sub->add_flag("--unit-spread", args->unit_spread,
                 "units as manufactured (own offset, sensitivity, misalignment); default: datasheet typical units");
   sub->add_option("--link", args->link, "make PATH a symlink to the serial pty (kept across restarts)");
+  sub->add_option("--table-speed", args->table_speed_deg_s,
+                  "top speed of the simulated table in °/s (default 30; higher for quick calibrations in tests)");
+  sub->add_flag("--describe-units", args->describe_units,
+                "print the units' true parameters per channel (TOML, the calibration file's field names) and exit");
   // Exit statuses: app/docs/exit-codes.md.
   sub->callback([args] {
     run_subcommand("sim", [&] {

@@ -43,6 +43,8 @@ add_library(redlab_rig_config
   config/src/block_file.cpp
   config/src/rig_file.cpp
   config/src/study_file.cpp
+  config/src/plan_file.cpp
+  config/src/toml_writing.cpp
   ${CMAKE_CURRENT_BINARY_DIR}/builtin_studies.cpp)
 add_library(redlab::rig_config ALIAS redlab_rig_config)
 target_include_directories(redlab_rig_config PUBLIC
@@ -51,6 +53,13 @@ target_include_directories(redlab_rig_config PUBLIC
 target_link_libraries(redlab_rig_config PUBLIC redlab::rig_sim redlab::estimators redlab::daq Threads::Threads
   PRIVATE tomlplusplus::tomlplusplus)
 redlab_set_warnings(redlab_rig_config)
+# -- calibration file --
+# rig/docs/calibration-file.md; a calibration records the software version, the project's.
+target_sources(redlab_rig_config PRIVATE config/src/calibration_file.cpp)
+target_compile_definitions(redlab_rig_config PRIVATE REDLAB_VERSION="${PROJECT_VERSION}")
+# -- calibration: table-free --
+# Raw samples from other tools' recordings (plain text or CSV), for the table-free calibration.
+target_sources(redlab_rig_config PRIVATE config/src/sample_file.cpp)
 
 # ---- runtime: what runs the bench
 add_library(redlab_rig_runtime
@@ -67,7 +76,10 @@ add_library(redlab_rig_runtime
   runtime/src/session_command.cpp
   runtime/src/sample_tap.cpp
   runtime/src/session.cpp
-  runtime/src/session_setup.cpp)
+  runtime/src/session_setup.cpp
+  runtime/src/table_profile.cpp
+  runtime/src/calibration_plan.cpp
+  runtime/src/calibration_wizard.cpp)
 add_library(redlab::rig_runtime ALIAS redlab_rig_runtime)
 target_include_directories(redlab_rig_runtime PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/runtime/include>)
@@ -75,6 +87,15 @@ target_include_directories(redlab_rig_runtime PUBLIC
 target_link_libraries(redlab_rig_runtime PUBLIC redlab::rig_config redlab::rig_sim redlab::daq redlab::estimators
   Threads::Threads PRIVATE PkgConfig::MODBUS fmt::fmt)
 redlab_set_warnings(redlab_rig_runtime)
+# -- calibration file --
+# Applying a calibration file: calibrated block, conversions, R in (m/s²)², the FDI's ρ.
+target_sources(redlab_rig_runtime PRIVATE runtime/src/calibration_apply.cpp)
+# -- calibration: table-free --
+# A table-free calibration from a recording of raw samples (table_free_run.hpp).
+target_sources(redlab_rig_runtime PRIVATE runtime/src/table_free_run.cpp)
+# -- noise capture --
+# A still capture through a sample tap, for `redlab noise` (still_capture.hpp).
+target_sources(redlab_rig_runtime PRIVATE runtime/src/still_capture.cpp)
 
 # ---- all of rig/
 add_library(redlab_rig INTERFACE)

@@ -38,3 +38,45 @@ redlab_add_test(test_app_cli_errors
   LIBS redlab::app)
 target_compile_definitions(test_app_cli_errors PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
 add_dependencies(test_app_cli_errors redlab)
+# -- cal --
+# `redlab cal show|diff` on files written with rig::write_calibration_file, and `redlab run --cal`.
+redlab_add_test(test_app_cal_cli
+  SOURCES test_cal_cli.cpp
+  LIBS redlab::rig fmt::fmt)
+target_compile_definitions(test_app_cal_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
+add_dependencies(test_app_cal_cli redlab)
+# -- calibrate --
+# `redlab calibrate`, `redlab sim --describe-units` and `redlab run --profile` against the simulated
+# rig as their child. CalibrateAcceptance.* (the issue's acceptance test: calibrate, then a 60 s run
+# with the file and a run with the datasheet conversion) is left out of the discovered "unit" tests
+# and runs as one test labelled "integration", in the normal build only: the sanitizer passes would
+# take minutes over it, and `scripts/run-tests --tsan` runs -L unit.
+add_executable(test_app_calibrate_cli test_calibrate_cli.cpp)
+target_link_libraries(test_app_calibrate_cli PRIVATE redlab::rig tomlplusplus::tomlplusplus GTest::gtest
+  GTest::gtest_main)
+target_include_directories(test_app_calibrate_cli PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
+redlab_set_warnings(test_app_calibrate_cli)
+target_compile_definitions(test_app_calibrate_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
+add_dependencies(test_app_calibrate_cli redlab)
+gtest_discover_tests(test_app_calibrate_cli TEST_FILTER "-CalibrateAcceptance.*" DISCOVERY_TIMEOUT 60
+  PROPERTIES LABELS unit)
+if(NOT REDLAB_SANITIZE AND NOT REDLAB_TSAN)
+  add_test(NAME calibrate_acceptance
+           COMMAND test_app_calibrate_cli --gtest_filter=CalibrateAcceptance.*)
+  set_tests_properties(calibrate_acceptance PROPERTIES LABELS integration TIMEOUT 600)
+endif()
+# -- noise --
+# `redlab noise` against the simulated rig as its child: the noise file read back with toml++ against
+# the simulator's known noise, the plots read back as PNGs (vtkPNGReader, tests/gui/png_image.hpp).
+redlab_add_test(test_app_noise_cli
+  SOURCES test_noise_cli.cpp
+  LIBS redlab::rig redlab::gui VTK::IOImage VTK::CommonDataModel tomlplusplus::tomlplusplus)
+target_compile_definitions(test_app_noise_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
+add_dependencies(test_app_noise_cli redlab)
+# -- calibration: table-free --
+# `redlab calibrate --table-free --from FILE` on a CSV recording written as another tool would.
+redlab_add_test(test_app_table_free_cli
+  SOURCES test_table_free_cli.cpp
+  LIBS redlab::rig fmt::fmt)
+target_compile_definitions(test_app_table_free_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
+add_dependencies(test_app_table_free_cli redlab)

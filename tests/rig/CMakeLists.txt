@@ -57,7 +57,27 @@ redlab_add_test(test_rig_study_file
 redlab_add_test(test_rig_session
   SOURCES test_component.cpp test_table_track.cpp test_session.cpp
   LIBS redlab::rig)
+# -- calibration file --
+# Round trip, refusals with file:line:column, the block check, applying it (against the
+# simulator's truth), the session set-up and the rig file's key, the diff.
+redlab_add_test(test_rig_calibration_file
+  SOURCES test_calibration_file.cpp
+  LIBS redlab::rig)
+# -- calibration wizard: plans, plan files, the wizard on the in-process simulated rig --
+redlab_add_test(test_rig_calibration_wizard
+  SOURCES test_calibration_wizard.cpp test_plan_file.cpp
+  LIBS redlab::rig fmt::fmt)
 # -- noise: checks against the simulator --
 redlab_add_test(test_rig_noise_sim
   SOURCES test_noise_sim.cpp
   LIBS redlab::rig_sim)
+# -- calibration: table-free sample files --
+redlab_add_test(test_rig_sample_file
+  SOURCES test_sample_file.cpp
+  LIBS redlab::rig_config)
+# -- noise capture --
+# The still capture on the in-process simulated rig (a pty board, a Modbus TCP table): count, rate
+# on the board's clock, and refusals (the table moves, abort, an e-stopped table).
+redlab_add_test(test_rig_still_capture
+  SOURCES test_still_capture.cpp
+  LIBS redlab::rig)

@@ -107,15 +107,15 @@ TEST(RigFile, MissingBlockFileNamesRigLineAndBlockPath) {
   expect_has(e, "no such file");
 }
 
-TEST(RigFile, CalibrationKeyIsRefusedAsNotSupportedYet) {
+TEST(RigFile, CalibrationKeyIsTopLevelAndRelativeToTheRigFile) {
+  // Loading the calibration file itself is the session set-up's (tests/rig/test_calibration_file.cpp).
+  const RigFile rig = parse_rig_toml("calibration = \"cals/octa.toml\"\n" + kSerialHead + kTcpTable, "lab-rig.toml", "/lab");
+  EXPECT_EQ(rig.calibration, std::filesystem::path("/lab/cals/octa.toml"));
+  EXPECT_EQ(rig.calibration_where, "lab-rig.toml:1");
+  // After a table header the key belongs to that table: refused, saying where it belongs.
   const std::string e = error_of(kSerialHead + kTcpTable + "\n" + R"(calibration = "cal.toml")" "\n");
-  // No table header precedes it, so the key belongs to [table]; the message is the same anywhere.
-  expect_has(e, "lab-rig.toml:10: table.calibration:");
-  expect_has(e, "not supported yet");
-  expect_has(e, "nominal conversion");
-  const std::string top = error_of("calibration = \"cal.toml\"\n" + kSerialHead + kTcpTable);
-  expect_has(top, "lab-rig.toml:1: calibration:");
-  expect_has(top, "not supported yet");
+  expect_has(e, "lab-rig.toml:10: table.calibration: calibration is a top-level key");
+  expect_has(error_of("calibration = 3\n" + kSerialHead + kTcpTable), "lab-rig.toml:1: calibration: expected a string");
 }
 
 TEST(RigFile, UnknownKeysAreErrorsWithFileLineAndField) {

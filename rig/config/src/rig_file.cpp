@@ -35,10 +35,10 @@ void only_keys(const toml::table& table, std::initializer_list<std::string_view>
                const std::string& source, const std::string& prefix, const std::string& hint) {
   for (const auto& [key, value] : table) {
     const std::string_view k = key.str();
-    if (k == "calibration") {
+    if (k == "calibration" && !prefix.empty()) {
       fail(at(source, value.source()), prefix + std::string(k),
-           "calibration files are not supported yet; remove the key. RedLab uses the nominal "
-           "conversion of each sensor model (see rig/docs/rig-file.md, \"Calibration\")");
+           "calibration is a top-level key: put it above the first [table] header (a key after a header "
+           "belongs to that table; see rig/docs/rig-file.md, \"Calibration\")");
     }
     if (std::find(allowed.begin(), allowed.end(), k) == allowed.end()) {
       fail(at(source, value.source()), prefix + std::string(k), "unknown key; " + hint);
@@ -353,8 +353,8 @@ RigFile parse_rig_toml(std::string_view text_in, const std::string& source_name,
     throw RigFileError(source_name + ":" + std::to_string(e.source().begin.line) + ":" +
                        std::to_string(e.source().begin.column) + ": not valid TOML: " + std::string(e.description()));
   }
-  only_keys(doc, {"name", "description", "block", "sensor_board", "table", "mount"}, source_name, "",
-            "a rig file has name, description, block, [sensor_board], [table] and [mount]");
+  only_keys(doc, {"name", "description", "block", "calibration", "sensor_board", "table", "mount"}, source_name, "",
+            "a rig file has name, description, block, calibration, [sensor_board], [table] and [mount]");
 
   std::string name = std::filesystem::path(source_name).stem().string();
   if (const toml::node* n = doc.get("name")) {
@@ -403,8 +403,19 @@ RigFile parse_rig_toml(std::string_view text_in, const std::string& source_name,
   }
   const Mat3 R_BtoT = mount_rotation_zyx(yaw, pitch, roll);
 
+  std::filesystem::path calibration;
+  std::string calibration_where;
+  if (const toml::node* cal = doc.get("calibration")) {
+    calibration = text(*cal, source_name, "calibration");
+    if (calibration.is_relative()) {
+      calibration = base_dir / calibration;
+    }
+    calibration_where = at(source_name, cal->source());
+  }
+
   return RigFile{std::filesystem::path{}, std::move(name), std::move(description), std::move(block_spec),
-                 std::move(block), std::move(board), std::move(table), R_BtoT, yaw, pitch, roll};
+                 std::move(block), std::move(board), std::move(table), R_BtoT, yaw, pitch, roll,
+                 std::move(calibration), std::move(calibration_where)};
 }
 
 RigFile load_rig_file(const std::filesystem::path& path) {

@@ -1,9 +1,13 @@
 #include "redlab/rig/session_setup.hpp"
 
+#include <cmath>
+#include <optional>
+
 #include <fmt/format.h>
 
 #include "redlab/estimators/number_text.hpp"
 #include "redlab/rig/block_file.hpp"
+#include "redlab/rig/calibration_apply.hpp"
 #include "redlab/rig/sim_calibration.hpp"
 
 namespace redlab::rig {
@@ -12,6 +16,33 @@ namespace {
 /// Table status polling period: fast enough that the truth follows a move within one dashboard
 /// frame (100 ms), slow enough to be a few requests a second on a shared RS-485 line.
 constexpr std::chrono::milliseconds kTablePollPeriod{50};
+
+/// A calibration file loaded and applied to `block`; every error becomes a SessionSetupError
+/// starting with `where` ("--cal" or the rig file's "file:line: calibration").
+struct LoadedCalibration {
+  CalibrationFile file;
+  AppliedCalibration applied;
+};
+LoadedCalibration load_calibration(const std::filesystem::path& path, const estimators::Block& block,
+                                   const std::string& where) {
+  try {
+    CalibrationFile file = load_calibration_file(path);
+    AppliedCalibration applied = apply_calibration(file, block);
+    return LoadedCalibration{std::move(file), std::move(applied)};
+  } catch (const CalibrationFileError& e) {
+    throw SessionSetupError(fmt::format("{}: {}", where, e.what()));
+  }
+}
+
+/// "calibration file cal.toml (table calibration of block 'n4-octa' on simulated rig,
+/// 2025-03-01T14:05:09Z, plan 24): fitted axes (up to 0.84° from nominal), biases, scales and R".
+std::string calibration_line(const LoadedCalibration& cal) {
+  const CalibrationFile& f = cal.file;
+  return fmt::format("calibration file {} ({} calibration of block '{}' on {}, {}, plan {}): fitted axes (up to "
+                     "{:.2f}° from nominal), biases, scales and R",
+                     f.path.string(), to_string(f.mode), f.provenance.block, f.provenance.rig, f.provenance.date_utc,
+                     f.provenance.plan, cal.applied.largest_axis_change_rad * kRadToDeg);
+}
 }  // namespace
 
 SessionConfig simulated_session_config(const SimBenchOptions& o) {
@@ -30,7 +61,28 @@ SessionConfig simulated_session_config(const SimBenchOptions& o) {
   const std::vector<SensorModel> models(static_cast<std::size_t>(block.sensor_count()), SensorModel::kAdxl203);
   std::string calibration_text;
   std::optional<LivePipeline::Config> pc;
-  if (o.unit_spread && !o.nominal) {
+  // The output filters correlate successive samples' noise; the detector's window sums need it.
+  double noise_correlation = nominal_noise_correlation(block, models, o.rate_Hz);
+  if (!o.calibration.empty()) {
+    if (o.nominal) {
+      throw SessionSetupError(
+          "--cal and --nominal exclude each other: --cal converts with the calibration file, --nominal with the "
+          "datasheet figures; give one of them");
+    }
+    const LoadedCalibration cal = load_calibration(o.calibration, block, "--cal");
+    calibration_text = calibration_line(cal);
+    // c, the noise's integrated autocorrelation, holds at the rate it was measured at; R does not
+    // depend on the rate (the output filter sets it). At another rate use the filter's ρ.
+    const double cal_rate_Hz = cal.file.provenance.sample_rate_Hz;
+    if (std::abs(cal_rate_Hz - o.rate_Hz) <= 1e-9 * o.rate_Hz) {
+      noise_correlation = cal.applied.noise_correlation;
+    } else {
+      calibration_text += fmt::format("; its noise correlation was measured at {} Hz, so the detector uses the "
+                                      "output filter's at {} Hz",
+                                      estimators::number_text(cal_rate_Hz), estimators::number_text(o.rate_Hz));
+    }
+    pc.emplace(cal.applied.block, cal.applied.conversion, cal.applied.noise);
+  } else if (o.unit_spread && !o.nominal) {
     const SimTruthCalibration cal = [&] {
       try {
         return sim_truth_calibration(block, models, o.seed, SimRigConfig{}.temperature_degC);
@@ -52,8 +104,7 @@ SessionConfig simulated_session_config(const SimBenchOptions& o) {
     pc.emplace(block, nominal_conversions(block, models), nominal_channel_noise(block, models));
   }
   pc->nominal_sample_period_s = 1.0 / o.rate_Hz;
-  // The output filters correlate successive samples' noise; the detector's window sums need it.
-  pc->bank.fdi.noise_correlation = nominal_noise_correlation(block, models, o.rate_Hz);
+  pc->bank.fdi.noise_correlation = noise_correlation;
 
   SessionConfig c(std::move(*pc));
   if (o.exe.empty()) {
@@ -82,10 +133,25 @@ SessionConfig simulated_session_config(const SimBenchOptions& o) {
   return c;
 }
 
-SessionConfig rig_session_config(const RigFile& rig) {
+SessionConfig rig_session_config(const RigFile& rig, const std::string& calibration) {
   const RigSensorBoard& board = rig.sensor_board;
-  SessionConfig c(LivePipeline::Config(rig.block, nominal_conversions(rig.block, board.models),
-                                       nominal_channel_noise(rig.block, board.models)));
+  std::optional<LoadedCalibration> cal;
+  if (!calibration.empty()) {
+    cal = load_calibration(calibration, rig.block, "--cal");
+  } else if (!rig.calibration.empty()) {
+    cal = load_calibration(rig.calibration, rig.block,
+                           fmt::format("{}: calibration", rig.calibration_where.empty() ? rig.path.string()
+                                                                                         : rig.calibration_where));
+  }
+  SessionConfig c = cal ? SessionConfig(LivePipeline::Config(cal->applied.block, cal->applied.conversion,
+                                                             cal->applied.noise))
+                        : SessionConfig(LivePipeline::Config(rig.block, nominal_conversions(rig.block, board.models),
+                                                             nominal_channel_noise(rig.block, board.models)));
+  if (cal) {
+    // The board's rate is not in the rig file: the calibration's c holds at the rate it was
+    // measured at, so the detector assumes the board still runs at that rate.
+    c.pipeline.bank.fdi.noise_correlation = cal->applied.noise_correlation;
+  }
   if (board.transport == BoardTransport::kSerial) {
     daq::SerialConfig serial;
     serial.path = board.device;
@@ -103,7 +169,10 @@ SessionConfig rig_session_config(const RigFile& rig) {
   c.table.rig_name = rig.name;
   c.table.poll_period = kTablePollPeriod;
   c.source_text = fmt::format("rig {} ({})", rig.name, rig.path.string());
-  c.calibration_text = "nominal conversion of each sensor model (datasheet; no calibration file format exists yet)";
+  c.calibration_text =
+      cal ? calibration_line(*cal) + fmt::format("; the detector assumes the board runs at the calibration's {} Hz",
+                                                 estimators::number_text(cal->file.provenance.sample_rate_Hz))
+          : std::string("nominal conversion of each sensor model (datasheet; no calibration file given)");
   return c;
 }
 

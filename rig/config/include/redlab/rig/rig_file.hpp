@@ -3,7 +3,7 @@
 /// block is mounted, how the sensor board is reached (serial device or CAN interface), which
 /// sensor model each sensor is (so the nominal count → m/s² conversion is known), how the tilt
 /// table is reached over Modbus (TCP or RTU, unit id), optional software limits of the table, and
-/// how the block is mounted on the table (R_BtoT).
+/// how the block is mounted on the table (R_BtoT), and optionally its calibration file.
 ///
 /// Promises: a file is either read completely or refused with a RigFileError whose what() has
 /// the form "file:line: field: message", says what to change, and names the first problem only.
@@ -74,6 +74,13 @@ struct RigFile {
   double mount_yaw_rad{0.0};    ///< z-y'-x'' angles R_BtoT was built from (rad)
   double mount_pitch_rad{0.0};
   double mount_roll_rad{0.0};
+  /// The `calibration` key: a calibration file (rig/docs/calibration-file.md), resolved against
+  /// the rig file's folder; empty: none, each channel uses its sensor model's nominal conversion.
+  /// Only the path is read here: the file is loaded and checked against the block when a
+  /// session starts (rig_session_config), so `redlab table` does not depend on it.
+  std::filesystem::path calibration;
+  /// "file:line" of the `calibration` key, for messages about the calibration file.
+  std::string calibration_where;
 };
 
 /// Parses a rig from TOML text. `source_name` is used in messages; a relative block path is

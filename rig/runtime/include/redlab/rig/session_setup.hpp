@@ -1,8 +1,9 @@
 #pragma once
 /// How a front end describes the bench it wants, and the SessionConfig that runs it: the
 /// simulated rig (in a child process or in this one) with its block, rate, seed and units, or a
-/// real rig from its rig file. The choice of conversion (nominal, or the simulator's own unit
-/// parameters) and its one-line description are made here, once, for the terminal and the window.
+/// real rig from its rig file. The choice of conversion (nominal, the simulator's own unit
+/// parameters, or a calibration file) and its one-line description are made here, once, for the
+/// terminal and the window.
 /// Set-up code: it allocates and throws SessionSetupError naming the option and what to give.
 
 #include <cstdint>
@@ -28,13 +29,20 @@ struct SimBenchOptions {
   bool unit_spread{false};
   /// With unit_spread: convert with the datasheet figures instead of the simulator's unit parameters.
   bool nominal{false};
+  /// A calibration file (rig/docs/calibration-file.md) of this block to convert with, instead of
+  /// the nominal figures or the simulator's truth; empty: none. Excludes `nominal`.
+  std::string calibration;
   /// Run the simulator as `exe sim …` in a child process; empty: in this process.
   std::string exe;
 };
 
-/// The session of the simulated rig. Throws SessionSetupError.
+/// The session of the simulated rig. Throws SessionSetupError (a calibration file that is
+/// malformed or made for another block included, its message after "--cal: ").
 SessionConfig simulated_session_config(const SimBenchOptions& options);
-/// The session of a real rig described by a rig file.
-SessionConfig rig_session_config(const RigFile& rig);
+/// The session of a real rig described by a rig file, converted with `calibration` when given
+/// (the --cal option), else with the rig file's `calibration` key, else nominally. Throws
+/// SessionSetupError when the calibration file is malformed or made for another block, naming
+/// the option or the rig file's line.
+SessionConfig rig_session_config(const RigFile& rig, const std::string& calibration = {});
 
 }  // namespace redlab::rig

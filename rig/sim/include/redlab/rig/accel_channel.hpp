@@ -12,6 +12,7 @@
 /// leaves the noise sequence unchanged.
 /// Real-time: step() never allocates or throws. Not thread-safe.
 
+#include <cmath>
 #include <cstdint>
 #include <span>
 #include <vector>
@@ -94,14 +95,24 @@ std::vector<AccelChannelParams> draw_unit(const AccelUnitSpec& spec,
 std::uint64_t channel_noise_seed(std::uint64_t unit_seed, int channel_in_unit);
 std::uint64_t channel_dropout_seed(std::uint64_t unit_seed, int channel_in_unit);
 
-/// The count → specific-force conversion a "nominal calibration" uses for a channel (datasheet
-/// sensitivity and 0 g level, nominal supply, no unit spread):
-///   f_i (m/s²) = scale_mps2_per_count · (counts − offset_counts)
+/// The count → specific-force conversion of a channel. A "nominal calibration" (datasheet
+/// sensitivity and 0 g level, nominal supply, no unit spread) is linear:
+///   f_i (m/s²) = u = scale_mps2_per_count · (counts − offset_counts).
+/// A calibration file's channel may add a nonlinearity, counts − b = k·s + q·s²
+/// (rig/docs/calibration-file.md); with scale = 1/k and quadratic_per_mps2 = β = q/k that is
+/// s + β·s² = u, and to_mps2() returns its root s = 2u / (1 + √(1 + 4βu)), the one through 0
+/// (no cancellation for small β·u). Beyond the parabola's vertex (1 + 4βu < 0, far outside any
+/// range the fit saw) it returns the vertex, −1/(2β). With β = 0 it is exactly the linear form.
+/// Real-time: to_mps2() never allocates or throws.
 struct NominalConversion {
   double offset_counts{0.0};         ///< counts at 0 g (counts)
   double scale_mps2_per_count{1.0};  ///< (m/s² per count)
+  double quadratic_per_mps2{0.0};    ///< β = q/k (1/(m/s²)); 0: linear
   double to_mps2(std::int32_t counts) const {
-    return scale_mps2_per_count * (static_cast<double>(counts) - offset_counts);
+    const double u = scale_mps2_per_count * (static_cast<double>(counts) - offset_counts);
+    if (quadratic_per_mps2 == 0.0) return u;
+    const double d = 1.0 + 4.0 * quadratic_per_mps2 * u;
+    return 2.0 * u / (1.0 + std::sqrt(d > 0.0 ? d : 0.0));
   }
 };
 NominalConversion nominal_conversion(const AccelUnitSpec& spec, const Adc& adc,

@@ -6,13 +6,14 @@
 // included), the true 0 g level and sensitivity at the simulated supply and temperature, and the
 // true noise.
 //
-// Why: no calibration file format exists yet, and the nominal (datasheet) conversion of an
-// ADXL-203 with unit spread leaves 0 g offsets of up to 0.1 g and 1° misalignments, which the
+// Why: it is the reference a calibration is checked against (`redlab sim --describe-units`, the
+// calibration tests), and `redlab run --unit-spread` without --cal uses it so that the bench shows
+// a calibrated rig out of the box. The nominal (datasheet) conversion of an ADXL-203 with unit
+// spread leaves 0 g offsets of up to 0.1 g and 1° misalignments, which the
 // parity test rightly reports as faults (they are 30 times the channel noise).
 // `redlab run --unit-spread --nominal` uses the nominal conversion instead, to show exactly that.
 // Without --unit-spread the simulated units are datasheet-typical and the nominal conversion is
-// exact, so this is not needed. Set-up code (allocates, throws). It belongs in rig/ once
-// calibration files and the calibration wizard exist.
+// exact, so this is not needed. Set-up code (allocates, throws).
 
 #include <cstdint>
 #include <vector>
