@@ -31,6 +31,7 @@
 #include "redlab/rig/session_setup.hpp"
 #include "redlab/rig/table_free_run.hpp"
 #include "redlab/rig/table_text.hpp"
+#include "redlab/rig/toml_writing.hpp"
 #include "run/terminal.hpp"
 
 namespace redlab::app {
@@ -58,6 +59,7 @@ struct CalibrateArgs {
   std::string on_failure{"ask"};
   int max_retries{2};
   bool table_free{false};
+  bool quadratic{false};
   std::string from;
   CLI::Option* rig_opt{nullptr};
   CLI::Option* seconds_opt{nullptr};
@@ -144,6 +146,7 @@ rig::CalibrationPlan make_plan(const CalibrateArgs& a, const Bench& b) {
   r.seconds_given = a.seconds_opt->count() > 0;
   r.noise = b.expected.noise;
   r.scale_counts_per_mps2 = b.expected.scale_counts_per_mps2;
+  r.quadratic = a.quadratic;
   try {
     return rig::make_calibration_plan(a.plan, r);
   } catch (const rig::PlanSpecError& e) {
@@ -154,6 +157,8 @@ rig::CalibrationPlan make_plan(const CalibrateArgs& a, const Bench& b) {
     throw UsageError(fmt::format("--plan {}: {}", a.plan, e.what()));
   }
 }
+
+bool se_has_quadratic(const estimators::PlanPrediction& p) { return !p.se.empty() && p.se.front().size() > 4; }
 
 /// The plan, its positions and what it predicts, before anything moves.
 void print_prediction(const rig::CalibrationPlan& plan, const rig::PlanCheck& check, const estimators::Block& block,
@@ -180,15 +185,16 @@ void print_prediction(const rig::CalibrationPlan& plan, const rig::PlanCheck& ch
               fixed(lo, 2).c_str(), fixed(hi, 2).c_str(), fixed(e.noise.c(0), 3).c_str());
   if (!check.prediction) return;
   std::printf("predicted standard errors (Cramér–Rao bound of the plan):\n");
-  std::printf("  %-7s %-22s %-22s %-14s %-14s\n", "channel", "k (counts per m/s²)", "b (counts)", "tilt u (µrad)",
-              "tilt w (µrad)");
+  std::printf("  %-7s %-22s %-22s %-14s %-14s%s\n", "channel", "k (counts per m/s²)", "b (counts)", "tilt u (µrad)",
+              "tilt w (µrad)", se_has_quadratic(*check.prediction) ? " q (counts per (m/s²)²)" : "");
   for (int c = 0; c < block.channel_count(); ++c) {
     const std::vector<double>& se = check.prediction->se[static_cast<std::size_t>(c)];
     const double k = e.scale_counts_per_mps2(c);
     const std::string ks = fmt::format("{} ({} ppm)", fixed(se[0], 3), fixed(se[0] / k * 1e6, 1));
     const std::string bs = fmt::format("{} ({} µg)", fixed(se[1], 3), fixed(se[1] / k / kGravity * 1e6, 1));
-    std::printf("  %-7s %-22s %-22s %-14s %-14s\n", block.channel_label(c).c_str(), ks.c_str(), bs.c_str(),
-                fixed(se[2] * 1e6, 1).c_str(), fixed(se[3] * 1e6, 1).c_str());
+    std::printf("  %-7s %-22s %-22s %-14s %-14s%s\n", block.channel_label(c).c_str(), ks.c_str(), bs.c_str(),
+                fixed(se[2] * 1e6, 1).c_str(), fixed(se[3] * 1e6, 1).c_str(),
+                se.size() > 4 ? (" " + fmt::format("{:.3g}", se[4])).c_str() : "");
   }
   std::fflush(stdout);
 }
@@ -202,11 +208,14 @@ void print_fit(const estimators::CalibrationFit& fit, const estimators::Block& b
     const auto pm = [](double v, double se, int decimals) {
       return fmt::format("{} ± {}", fixed(v, decimals), fixed(se, decimals));
     };
-    std::printf("  %-7s %-24s %-24s %-13s %-20s %-20s %-9s %zu\n", block.channel_label(c).c_str(),
+    std::printf("  %-7s %-24s %-24s %-13s %-20s %-20s %-9s %zu%s\n", block.channel_label(c).c_str(),
                 pm(ch.scale_counts_per_mps2, ch.se[0], 3).c_str(), pm(ch.bias_counts, ch.se[1], 2).c_str(),
                 fixed(ch.misalignment_rad * kRadToDeg, 3).c_str(),
                 pm(ch.tilt_u_rad * 1e3, ch.se[2] * 1e3, 3).c_str(), pm(ch.tilt_w_rad * 1e3, ch.se[3] * 1e3, 3).c_str(),
-                fixed(ch.residual_rms_counts, 2).c_str(), ch.outliers.size());
+                fixed(ch.residual_rms_counts, 2).c_str(), ch.outliers.size(),
+                fit.quadratic ? fmt::format("   q {:.4g} ± {:.2g} counts per (m/s²)²", ch.quadratic_counts_per_mps2_2,
+                                            ch.se[4]).c_str()
+                              : "");
   }
   std::fflush(stdout);
 }
@@ -327,7 +336,8 @@ ExitCode calibrate(const CalibrateArgs& a) {
   const estimators::Block block = bench.session->pipeline.block;
   const rig::CalibrationPlan plan = make_plan(a, bench);
   const rig::PlanCheck check = rig::check_calibration_plan(
-      plan, block, bench.expected, bench.limits_known ? std::optional<rig::TableLimits>(bench.limits) : std::nullopt);
+      plan, block, bench.expected, bench.limits_known ? std::optional<rig::TableLimits>(bench.limits) : std::nullopt,
+      a.quadratic);
   print_prediction(plan, check, block, bench.expected, bench);
   if (!check.ok()) throw UsageError("--plan " + a.plan + ": refused before the table moves:\n" + check.refusal());
   if (!a.write_plan.empty()) {
@@ -335,10 +345,10 @@ ExitCode calibrate(const CalibrateArgs& a) {
     file.name = plan.name;
     file.description = fmt::format("calibration plan {} for block {}, written by redlab calibrate", plan.name, block.name());
     file.positions = plan.positions;
-    std::FILE* f = std::fopen(a.write_plan.c_str(), "w");
-    const std::string text = rig::plan_toml(file);
-    if (f == nullptr || std::fputs(text.c_str(), f) < 0 || std::fclose(f) != 0) {
-      throw CommandError(kExitFailure, fmt::format("--write-plan {}: cannot write the file", a.write_plan));
+    try {
+      rig::write_file_atomically(a.write_plan, rig::plan_toml(file));
+    } catch (const rig::FileWriteError& e) {
+      throw CommandError(kExitFailure, fmt::format("--write-plan {}: cannot write the plan file: {}", a.write_plan, e.what()));
     }
     std::printf("wrote the plan to %s\n", a.write_plan.c_str());
   }
@@ -350,6 +360,7 @@ ExitCode calibrate(const CalibrateArgs& a) {
   options.expected = bench.expected;
   if (bench.limits_known) options.limits = bench.limits;
   options.rig_name = bench.rig_name;
+  options.fit.quadratic = a.quadratic;
 
   const bool tty_out = ::isatty(STDOUT_FILENO) != 0;
   const bool tty_in = ::isatty(STDIN_FILENO) != 0;
@@ -494,6 +505,9 @@ void add_calibrate_command(CLI::App& app) {
                   "when a position fails its retries: ask (on a terminal; else abort), retry, skip or abort");
   cmd->add_option("--max-retries", args->max_retries, "retries of a failed position before --on-failure (default 2)")
       ->check(CLI::Range(0, 100));
+  cmd->add_flag("--quadratic", args->quadratic,
+                "also fit each channel's nonlinearity q (y = k·s + q·s² + b); the plan must give every axis at least 3 "
+                "distinct specific forces");
   CLI::Option* table_free = cmd->add_flag(
       "--table-free", args->table_free,
       "calibrate from a recording of still orientations of unknown attitude (--from), without the table");

@@ -191,6 +191,23 @@ TEST(CalibrateCli, RefusesBadPlansBeforeAnythingMovesNamingTheProblem) {
   EXPECT_TRUE(contains(r.err, "samples per position")) << r.err;
 }
 
+TEST(CalibrateCli, TheNonlinearityNeedsAPlanWithThreeSpecificForcesPerAxis) {
+  // The six flips give each skewed n4-octa axis only ±g·0.577: two values, and a quadratic
+  // through two points is not determined. The 24-position plan gives more, and predicts q's
+  // standard error beside the others.
+  CliResult r = redlab("calibrate --plan 6 --quadratic --predict");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_TRUE(contains(r.err, "channel 1 (S1.a): the positions cannot separate the quadratic term")) << r.err;
+  EXPECT_TRUE(contains(r.err, "only 2 distinct specific forces")) << r.err;
+  r = redlab("calibrate --plan 24 --quadratic --predict");
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_TRUE(contains(r.out, "q (counts per (m/s²)²)")) << r.out;
+  // Without --quadratic the same plan predicts no q column.
+  r = redlab("calibrate --plan 24 --predict");
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_FALSE(contains(r.out, "q (counts per")) << r.out;
+}
+
 TEST(RunProfile, PlaysThePositionsAndDwellsThenEnds) {
   const std::string dir = temp_dir();
   write(dir + "/profile.toml",
