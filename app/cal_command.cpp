@@ -98,6 +98,12 @@ void print_provenance(const rig::CalibrationFile& f) {
               fmt::format("{:.3f}", f.c.minCoeff()).c_str(), fmt::format("{:.3f}", f.c.maxCoeff()).c_str(),
               rho_max == 0.0 ? "channels uncorrelated (R diagonal)"
                              : fmt::format("largest correlation between channels {:+.3f} ({})", rho_max, pair).c_str());
+  if (f.table_offsets) {
+    const rig::CalibrationTableOffsets& o = *f.table_offsets;
+    std::printf("  table     offsets roll %s ± %s °, pitch %s ± %s ° (the base's tilt and the roll encoder's zero)\n",
+                fmt::format("{:.4f}", o.roll_rad * kRadToDeg).c_str(), fmt::format("{:.4f}", o.se[0] * kRadToDeg).c_str(),
+                fmt::format("{:.4f}", o.pitch_rad * kRadToDeg).c_str(), fmt::format("{:.4f}", o.se[1] * kRadToDeg).c_str());
+  }
 }
 
 void print_channels(const rig::CalibrationFile& f) {

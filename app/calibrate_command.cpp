@@ -60,6 +60,8 @@ struct CalibrateArgs {
   int max_retries{2};
   bool table_free{false};
   bool quadratic{false};
+  bool table_offsets{false};
+  std::vector<double> table_tilt_deg;  ///< simulated rig: its table's offsets (roll, pitch) in degrees
   std::string from;
   CLI::Option* rig_opt{nullptr};
   CLI::Option* seconds_opt{nullptr};
@@ -105,6 +107,7 @@ Bench make_bench(const CalibrateArgs& a) {
       o.unit_spread = !a.no_unit_spread;
       o.nominal = o.unit_spread;
       o.exe = "/proc/self/exe";
+      if (!a.table_tilt_deg.empty()) o.table_tilt = table_tilt(a.table_tilt_deg);
       b.session = rig::simulated_session_config(o);
       auto& spec = std::get<rig::SimProcessSpec>(b.session->sim);
       spec.args.push_back("--table-speed");
@@ -196,6 +199,10 @@ void print_prediction(const rig::CalibrationPlan& plan, const rig::PlanCheck& ch
                 fixed(se[2] * 1e6, 1).c_str(), fixed(se[3] * 1e6, 1).c_str(),
                 se.size() > 4 ? (" " + fmt::format("{:.3g}", se[4])).c_str() : "");
   }
+  if (check.prediction->table_offsets_se) {
+    std::printf("  table offsets (°): roll %s, pitch %s\n", fmt::format("{:.2g}", (*check.prediction->table_offsets_se)[0] * kRadToDeg).c_str(),
+                fmt::format("{:.2g}", (*check.prediction->table_offsets_se)[1] * kRadToDeg).c_str());
+  }
   std::fflush(stdout);
 }
 
@@ -216,6 +223,15 @@ void print_fit(const estimators::CalibrationFit& fit, const estimators::Block& b
                 fit.quadratic ? fmt::format("   q {:.4g} ± {:.2g} counts per (m/s²)²", ch.quadratic_counts_per_mps2_2,
                                             ch.se[4]).c_str()
                               : "");
+  }
+  if (fit.table_offsets) {
+    const auto& o = *fit.table_offsets;
+    const double corr = o.cov(0, 1) / std::sqrt(o.cov(0, 0) * o.cov(1, 1));
+    std::printf("table offsets: roll %s ± %s °, pitch %s ± %s ° (correlation %s): the base's tilt (and the roll "
+                "encoder's zero)\n",
+                fixed(o.value.roll_rad * kRadToDeg, 4).c_str(), fixed(o.se[0] * kRadToDeg, 4).c_str(),
+                fixed(o.value.pitch_rad * kRadToDeg, 4).c_str(), fixed(o.se[1] * kRadToDeg, 4).c_str(),
+                fixed(corr, 2).c_str());
   }
   std::fflush(stdout);
 }
@@ -337,7 +353,7 @@ ExitCode calibrate(const CalibrateArgs& a) {
   const rig::CalibrationPlan plan = make_plan(a, bench);
   const rig::PlanCheck check = rig::check_calibration_plan(
       plan, block, bench.expected, bench.limits_known ? std::optional<rig::TableLimits>(bench.limits) : std::nullopt,
-      a.quadratic);
+      a.quadratic, a.table_offsets);
   print_prediction(plan, check, block, bench.expected, bench);
   if (!check.ok()) throw UsageError("--plan " + a.plan + ": refused before the table moves:\n" + check.refusal());
   if (!a.write_plan.empty()) {
@@ -361,6 +377,7 @@ ExitCode calibrate(const CalibrateArgs& a) {
   if (bench.limits_known) options.limits = bench.limits;
   options.rig_name = bench.rig_name;
   options.fit.quadratic = a.quadratic;
+  options.fit.table_offsets = a.table_offsets;
 
   const bool tty_out = ::isatty(STDOUT_FILENO) != 0;
   const bool tty_in = ::isatty(STDIN_FILENO) != 0;
@@ -508,6 +525,14 @@ void add_calibrate_command(CLI::App& app) {
   cmd->add_flag("--quadratic", args->quadratic,
                 "also fit each channel's nonlinearity q (y = k·s + q·s² + b); the plan must give every axis at least 3 "
                 "distinct specific forces");
+  CLI::Option* offsets = cmd->add_flag(
+      "--table-offsets", args->table_offsets,
+      "also fit the table's offsets: its base's tilt and its roll encoder's zero (the plan must move both axes; "
+      "not with --quadratic)");
+  CLI::Option* tilt = cmd->add_option("--table-tilt", args->table_tilt_deg,
+                                      "simulated rig: ROLL,PITCH, its table's offsets in ° (default 0,0)")
+                          ->delimiter(',')
+                          ->expected(2);
   CLI::Option* table_free = cmd->add_flag(
       "--table-free", args->table_free,
       "calibrate from a recording of still orientations of unknown attitude (--from), without the table");
@@ -515,8 +540,8 @@ void add_calibrate_command(CLI::App& app) {
                                       "with --table-free: the recording, time then one column per channel "
                                       "(rig/docs/sample-file.md)");
   from->needs(table_free);
-  table_free->excludes(args->rig_opt)->excludes(seed)->excludes(spread)->excludes(speed);
-  args->rig_opt->excludes(block)->excludes(seed)->excludes(spread)->excludes(speed);
+  table_free->excludes(args->rig_opt)->excludes(seed)->excludes(spread)->excludes(speed)->excludes(offsets)->excludes(tilt);
+  args->rig_opt->excludes(block)->excludes(seed)->excludes(spread)->excludes(speed)->excludes(tilt);
   cmd->callback([args] { run_subcommand("calibrate", [&] { return calibrate(*args); }); });
 }
 

@@ -4,7 +4,11 @@
 /// wrong and what to do, then throws CLI::RuntimeError(code) with a status of
 /// app/docs/exit-codes.md (run_subcommand() in command_errors.hpp does both).
 
+#include <vector>
+
 #include <CLI/CLI.hpp>
+
+#include "redlab/estimators/calibration.hpp"
 
 namespace redlab::app {
 
@@ -14,6 +18,9 @@ void add_analyze_command(CLI::App& app);
 // -- sim --
 /// `redlab sim ...`: the simulated rig, controlled on stdin (app/docs/sim.md).
 void add_sim_command(CLI::App& app);
+/// The simulated table's offsets of a --table-tilt ROLL,PITCH option (degrees; sim, calibrate).
+/// Throws UsageError for anything but two finite angles within ±10°.
+estimators::TableOffsets table_tilt(const std::vector<double>& degrees);
 
 // -- run: run and table commands --
 /// `redlab run ...`: the live view, on the simulated rig or a rig file (app/docs/run.md).

@@ -49,6 +49,7 @@ struct RunArgs {
   bool nominal{false};
   bool unit_spread{false};
   std::string cal;  ///< --cal FILE: calibration file; overrides the rig file's `calibration` key
+  std::vector<double> table_tilt_deg;  ///< simulated rig: its table's offsets (roll, pitch) in degrees
   CLI::Option* rig_opt{nullptr};
   CLI::Option* block_opt{nullptr};
   CLI::Option* rate_opt{nullptr};
@@ -146,6 +147,7 @@ rig::SessionConfig session_config(const RunArgs& a) {
       o.nominal = a.nominal;
       o.calibration = a.cal;
       o.exe = "/proc/self/exe";
+      if (!a.table_tilt_deg.empty()) o.table_tilt = table_tilt(a.table_tilt_deg);
       return rig::simulated_session_config(o);
     }
     return rig::rig_session_config(rig::load_rig_file(a.rig), a.cal);
@@ -497,6 +499,11 @@ void add_run_command(CLI::App& app) {
   cmd->add_option("--cal", args->cal,
                   "calibration file to convert with (rig/docs/calibration-file.md); with --rig it overrides the rig "
                   "file's calibration key");
+  CLI::Option* tilt = cmd->add_option("--table-tilt", args->table_tilt_deg,
+                                      "simulated rig: ROLL,PITCH, its table's offsets in ° (default 0,0; see "
+                                      "calibrate --table-offsets)")
+                          ->delimiter(',')
+                          ->expected(2);
   args->duration_opt = cmd->add_option("--duration", args->duration_s, "stop after SECONDS");
   cmd->add_flag("--no-dashboard", args->no_dashboard, "headless: a status line a second and a summary at the end");
   cmd->add_option("--at", args->at, "\"T:COMMAND\": run COMMAND at T seconds (repeatable; see app/docs/run.md)");
@@ -504,7 +511,7 @@ void add_run_command(CLI::App& app) {
       "--profile", args->profile,
       "play a table profile: the positions and dwells of a plan file (rig/docs/plan-file.md); without --duration "
       "the run ends when it has played");
-  args->rig_opt->excludes(args->block_opt)->excludes(args->rate_opt)->excludes(args->seed_opt)->excludes(spread)->excludes(nominal);
+  args->rig_opt->excludes(args->block_opt)->excludes(args->rate_opt)->excludes(args->seed_opt)->excludes(spread)->excludes(nominal)->excludes(tilt);
   cmd->callback([args] { run_subcommand("run", [&] { return run(*args); }); });
 }
 

@@ -52,6 +52,7 @@ struct SimArgs {
   bool unit_spread{false};
   bool describe_units{false};
   double table_speed_deg_s{0.0};  ///< 0: the simulated table's default top speed
+  std::vector<double> table_tilt_deg;  ///< empty, or the table's offsets (roll, pitch) in degrees
 };
 
 using estimators::number_text;
@@ -72,6 +73,26 @@ std::uint32_t parse_base_id(const std::string& text) {
   }
   return value;
 }
+
+}  // namespace
+
+estimators::TableOffsets table_tilt(const std::vector<double>& degrees) {
+  const double limit_deg = rig::kMaxSimTableOffset_rad * kRadToDeg;
+  if (degrees.size() != 2) {
+    throw UsageError(fmt::format("--table-tilt takes two angles in degrees, ROLL,PITCH (e.g. 0.3,-0.2); {} given",
+                                 degrees.size()));
+  }
+  for (const double d : degrees) {
+    if (!std::isfinite(d) || std::abs(d) > limit_deg) {
+      throw UsageError(fmt::format("--table-tilt {} is out of range; give each angle within ±{}° (a table's base is off "
+                                   "level by a fraction of a degree)",
+                                   number_text(d), number_text(limit_deg)));
+    }
+  }
+  return {degrees[0] * kDegToRad, degrees[1] * kDegToRad};
+}
+
+namespace {
 
 rig::SimRigConfig make_config(const SimArgs& a) {
   if (!(a.rate_Hz >= rig::kSimMinRate_Hz && a.rate_Hz <= rig::kSimMaxRate_Hz)) {
@@ -108,6 +129,7 @@ rig::SimRigConfig make_config(const SimArgs& a) {
     c.table.limits.max_speed_rad_s = a.table_speed_deg_s * kDegToRad;
     c.table.home_speed_rad_s = std::min(c.table.home_speed_rad_s, c.table.limits.max_speed_rad_s);
   }
+  if (!a.table_tilt_deg.empty()) c.table_offsets = table_tilt(a.table_tilt_deg);
   return c;
 }
 
@@ -164,6 +186,9 @@ void describe_units(const SimArgs& a) {
     // Noise: the sensor's white noise through its output filter plus the ADC's quantisation.
     out += fmt::format("noise_rms_counts = {}\n", number_text(std::sqrt(variance_mps2(c)) * k));
   }
+  // What `redlab calibrate --table-offsets` finds (estimators/table_offsets.hpp).
+  out += fmt::format("\n[table_offsets]\n# the table's offsets (--table-tilt; 0: a level table)\nroll_rad = {}\npitch_rad = {}\n",
+                     number_text(config.table_offsets.roll_rad), number_text(config.table_offsets.pitch_rad));
   std::fputs(out.c_str(), stdout);
   std::fflush(stdout);
 }
@@ -437,6 +462,11 @@ void add_sim_command(CLI::App& app) {
   sub->add_option("--link", args->link, "make PATH a symlink to the serial pty (kept across restarts)");
   sub->add_option("--table-speed", args->table_speed_deg_s,
                   "top speed of the simulated table in °/s (default 30; higher for quick calibrations in tests)");
+  sub->add_option("--table-tilt", args->table_tilt_deg,
+                  "ROLL,PITCH: the simulated table's offsets in ° (its base off level, its roll encoder's zero), "
+                  "what calibrate --table-offsets finds (default 0,0)")
+      ->delimiter(',')
+      ->expected(2);
   sub->add_flag("--describe-units", args->describe_units,
                 "print the units' true parameters per channel (TOML, the calibration file's field names) and exit");
   // Exit statuses: app/docs/exit-codes.md.

@@ -39,7 +39,7 @@ target_sources(redlab_estimators PRIVATE
 # -- study: Monte Carlo --
 target_sources(redlab_estimators PRIVATE src/study.cpp src/study_claims.cpp)
 # -- calibration --
-target_sources(redlab_estimators PRIVATE src/calibration.cpp)
+target_sources(redlab_estimators PRIVATE src/calibration.cpp src/table_offsets.cpp)
 # -- calibration: table-free --
 target_sources(redlab_estimators PRIVATE src/table_free_calibration.cpp)
 # -- noise --

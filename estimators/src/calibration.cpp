@@ -11,10 +11,20 @@
 #include <Eigen/Eigenvalues>
 #include <Eigen/QR>
 
+#include "calibration_checks.hpp"
 #include "redlab/estimators/number_text.hpp"
 #include "redlab/estimators/stats.hpp"
+#include "redlab/estimators/table_offsets.hpp"
 
 namespace redlab::estimators {
+
+using calibration_detail::channel_text;
+using calibration_detail::check_forces;
+using calibration_detail::check_noise;
+using calibration_detail::check_prediction_inputs;
+using calibration_detail::check_scales;
+using calibration_detail::kMisfitAlpha;
+
 namespace {
 
 /// A direction along which the positions' specific forces spread (RMS) by less than this
@@ -24,8 +34,6 @@ constexpr double kMinSpreadFraction = 0.01;
 constexpr double kMaxMisalignment_rad = 45.0 * kDegToRad;
 /// Two positions whose residuals correlate beyond this cannot be told apart (outlier aliasing).
 constexpr double kAliasCorrelation = 0.999;
-/// False-alarm probability of the misfit test (its 99.9 % point).
-constexpr double kMisfitAlpha = 1e-3;
 /// Gauss–Newton of the quadratic model: step cap, and the convergence test on the change of the
 /// weighted fitted values, squared, relative to the per-sample noise variance σ².
 constexpr int kMaxGaussNewtonSteps = 50;
@@ -73,9 +81,17 @@ std::string direction_text(const Vec3& v) {
   return vec_text(v(largest) < 0.0 ? Vec3(-v) : v);
 }
 
+}  // namespace
+
+namespace calibration_detail {
+
 std::string channel_text(const Block& block, int c) {
   return "channel " + std::to_string(c + 1) + " (" + block.channel_label(c) + ")";
 }
+
+}  // namespace calibration_detail
+
+namespace {
 
 int parameter_count(bool quadratic) { return quadratic ? 5 : 4; }
 
@@ -323,8 +339,12 @@ void check_plan_weighted(const Block& nominal, const std::vector<Vec3>& f, const
   }
 }
 
+}  // namespace
+
 // ---------------------------------------------------------------------------------------------
 // Input checks.
+
+namespace calibration_detail {
 
 void check_noise(const NoiseModel& noise, const Block& block, const char* who) {
   const int n = block.channel_count();
@@ -395,6 +415,10 @@ void check_prediction_inputs(const Block& block, double seconds_each, const Nois
                                 " Hz must be positive and finite");
   }
 }
+
+}  // namespace calibration_detail
+
+namespace {
 
 // ---------------------------------------------------------------------------------------------
 // One channel's fit.
@@ -828,6 +852,9 @@ void check_plan(const Block& nominal, const std::vector<Vec3>& f_inB, bool quadr
 
 CalibrationFit fit_calibration(const Block& nominal, const std::vector<PositionMean>& positions,
                                const NoiseModel& noise, const CalibrationFitOptions& options) {
+  if (options.table_offsets) {
+    return fit_calibration_with_table_offsets(nominal, positions, noise, options);
+  }
   const int n = nominal.channel_count();
   const bool quadratic = options.quadratic;
   const int p = parameter_count(quadratic);
@@ -914,6 +941,11 @@ CalibrationFit fit_calibration(const Block& nominal, const std::vector<PositionM
     }
     out.residual_rms_counts = std::sqrt(ss / static_cast<double>(s.kept.size()));
     out.outliers = o.outliers;
+    for (const int j : o.outliers) {
+      if (!std::binary_search(s.kept.begin(), s.kept.end(), j)) {
+        out.excluded.push_back(j);
+      }
+    }
     out.residuals_counts = s.residual;
     out.standardised_residuals = o.z;
     fit.dof += static_cast<int>(s.kept.size()) - p;

@@ -156,5 +156,40 @@ TEST_F(CalCli, RunWithTheUnitsOwnCalibrationConvertsWithIt) {
   expect_has(r.out, "isolated: none");
 }
 
+/// The "rms X m/s²" figure of the summary's least-squares line (−1 if absent).
+double least_squares_rms(const std::string& out) {
+  const std::string line = line_starting(out, "estimator least-squares");
+  const std::size_t at = line.find("rms ");
+  return at == std::string::npos ? -1.0 : std::stod(line.substr(at + 4));
+}
+
+TEST_F(CalCli, RunOnATiltedTableTakesTheFilesTableOffsetsIntoTheTruth) {
+  // The simulated table's base 0.4° and −0.3° off level. The truth file with those offsets in
+  // [table_offsets]: the errors at rest are the noise's (LS rms 0.0100 m/s² expected, ≈ 0.01 mg
+  // per channel through the 8-channel LS); without them the truth is off by g·|β| = 0.086 m/s².
+  rig::CalibrationFile tilted = octa_;
+  rig::CalibrationTableOffsets o;
+  o.roll_rad = 0.4 * kDegToRad;
+  o.pitch_rad = -0.3 * kDegToRad;
+  o.cov << 1e-10, 0.0, 0.0, 1e-10;
+  o.se = {1e-5, 1e-5};
+  tilted.table_offsets = o;
+  rig::write_calibration_file(tilted, path("tilted.toml"));
+  const std::string run = "run --no-dashboard --duration 3 --unit-spread --seed 1 --table-tilt 0.4,-0.3 --cal ";
+  const test::CliResult with = run_cli(REDLAB_BINARY, run + "'" + path("tilted.toml") + "'");
+  ASSERT_EQ(with.exit_code, 0) << with.out << with.err;
+  expect_has(with.out, "the truth takes the table's offsets (roll 0.4000°, pitch -0.3000°)");
+  const test::CliResult without = run_cli(REDLAB_BINARY, run + "'" + path("octa.toml") + "'");
+  ASSERT_EQ(without.exit_code, 0) << without.out << without.err;
+  const double rms_with = least_squares_rms(with.out);
+  const double rms_without = least_squares_rms(without.out);
+  std::printf("[ figures  ] tilted table: LS rms %.4f m/s² with the offsets, %.4f without\n", rms_with, rms_without);
+  EXPECT_GT(rms_with, 0.0);
+  EXPECT_LT(rms_with, 0.015);
+  EXPECT_GT(rms_without, 0.06);
+  const test::CliResult show = run_cli(REDLAB_BINARY, "cal show '" + path("tilted.toml") + "'");
+  expect_has(show.out, "table     offsets roll 0.4000 ± 0.0006 °, pitch -0.3000 ± 0.0006 °");
+}
+
 }  // namespace
 }  // namespace redlab

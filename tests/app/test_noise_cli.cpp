@@ -14,6 +14,8 @@
 // the one-sided low-frequency density of the samples (estimators/noise.hpp, "folds"): 111.8 µg/√Hz
 // at 500 Hz, 1.6 % above the datasheet's analog figure. The Allan curve and the PSD both see it.
 // The file's scale factors are the datasheet's, exact for these units, so µg are exact too.
+#include <unistd.h>
+
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -40,8 +42,10 @@ using redlab::estimators::stats::chi2_threshold;
 
 redlab::test::CliResult run(const std::string& args) { return redlab::test::run_cli(REDLAB_BINARY, args); }
 
+/// A new folder of this process: ctest runs each test in a process of its own, two at a time,
+/// and two tests sharing one folder would remove each other's files.
 fs::path fresh_dir(const std::string& name) {
-  const fs::path d = fs::path(testing::TempDir()) / name;
+  const fs::path d = fs::path(testing::TempDir()) / (name + "_" + std::to_string(::getpid()));
   fs::remove_all(d);
   fs::create_directories(d);
   return d;

@@ -47,6 +47,10 @@ redlab_add_test(test_estimators_study
 redlab_add_test(test_estimators_calibration
   SOURCES test_calibration.cpp
   LIBS redlab::estimators)
+# -- calibration: table offsets tests --
+redlab_add_test(test_estimators_table_offsets
+  SOURCES test_table_offsets.cpp
+  LIBS redlab::estimators)
 # -- noise tests --
 redlab_add_test(test_estimators_noise
   SOURCES test_noise.cpp

@@ -200,6 +200,51 @@ TEST(CalibrationFile, WriteThenReadIsBitExactForEveryDouble) {
   fs::remove_all(dir);
 }
 
+TEST(CalibrationFile, TableOffsetsRoundTripAndAreCheckedWithTheirKeys) {
+  CalibrationFile f = test::truth_calibration_file(octa(), 1);
+  CalibrationTableOffsets o;
+  o.roll_rad = 0.4 * kDegToRad + 1e-17;
+  o.pitch_rad = -0.3 * kDegToRad;
+  o.cov << 4e-10, -1e-11, -1e-11, 2.5e-9;
+  o.se = {std::sqrt(o.cov(0, 0)), std::sqrt(o.cov(1, 1))};
+  f.table_offsets = o;
+  const CalibrationFile back = parse_calibration_toml(calibration_toml(f), "cal.toml");
+  ASSERT_TRUE(back.table_offsets.has_value());
+  EXPECT_EQ(bits(back.table_offsets->roll_rad), bits(o.roll_rad));
+  EXPECT_EQ(bits(back.table_offsets->pitch_rad), bits(o.pitch_rad));
+  EXPECT_EQ(bits(back.table_offsets->cov(0, 1)), bits(o.cov(0, 1)));
+  EXPECT_EQ(bits(back.table_offsets->se[1]), bits(o.se[1]));
+  // A file without the table is schema 1 as before: no [table_offsets] written or needed.
+  EXPECT_EQ(calibration_toml(test::truth_calibration_file(octa(), 1)).find("[table_offsets]"), std::string::npos);
+
+  const std::string text = calibration_toml(f);
+  const auto error_of_text = [](const std::string& t) {
+    try {
+      (void)parse_calibration_toml(t, "cal.toml");
+    } catch (const CalibrationFileError& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  const int roll_line = line_of(text, "roll_rad = ", line_of(text, "[table_offsets]"));
+  const std::string roll_text = text.substr(text.find("roll_rad = ", text.find("[table_offsets]")));
+  expect_has(error_of_text(replaced(text, roll_text.substr(0, roll_text.find('\n')), "roll_rad = 0.3")),
+             "cal.toml:" + std::to_string(roll_line) + ":12: table_offsets.roll_rad: 0.3 rad is more than 10° of table offset");
+  expect_has(error_of_text(replaced(text, "[table_offsets]\n", "[table_offsets]\nyaw_rad = 0.0\n")),
+             "table_offsets.yaw_rad");
+  f.table_offsets->se[0] *= 2.0;
+  try {
+    validate(f);
+    ADD_FAILURE();
+  } catch (const CalibrationFileError& e) {
+    expect_has(e.what(), "table_offsets.se[1]");
+    expect_has(e.what(), "is not the square root of the covariance's diagonal");
+  }
+  f.table_offsets->se[0] /= 2.0;
+  f.mode = CalibrationMode::kTableFree;
+  EXPECT_THROW(validate(f), CalibrationFileError);
+}
+
 TEST(CalibrationFile, WriteReplacesAtomicallyAndLeavesNoTemporaryFile) {
   const fs::path dir = temp_dir("atomic");
   const fs::path target = dir / "cal.toml";

@@ -232,6 +232,40 @@ TEST(CalibrationWizard, RecoversTheSimulatedUnitsWithinTheirStandardErrors) {
   s.stop();
 }
 
+TEST(CalibrationWizard, FindsTheTableOffsetsOfATiltedSimulatedTableWithinTheirStandardErrors) {
+  // The simulated table's base 0.4° off level about x and 0.3° about y; the 12-position plan
+  // moves both axes, so the joint fit sees them. Their errors over the reported standard errors
+  // are two N(0, 1) draws: |z| < 4.5 fails with probability 1.4e-5. The channels' fit stays
+  // clean (no misfit), which a level-table fit of the same data would not be (χ²/dof ≈ 10³ at
+  // these figures; estimators/test_table_offsets.cpp).
+  const estimators::TableOffsets truth{0.4 * kDegToRad, -0.3 * kDegToRad};
+  SessionConfig c = fast_session(5);
+  std::get<SimRigConfig>(c.sim).table_offsets = truth;
+  Session s(std::move(c));
+  ASSERT_TRUE(s.start().ok());
+  CalibrationWizardOptions options = fast_options();
+  options.fit.table_offsets = true;
+  CalibrationWizard w(s, plan_for(s, "12"), options);
+  ASSERT_TRUE(w.check().prediction.has_value()) << w.check().refusal();
+  ASSERT_TRUE(w.check().prediction->table_offsets_se.has_value());
+  w.start();
+  ASSERT_TRUE(eventually([&] { return w.finished(); }, 90s)) << to_string(w.progress().state);
+  ASSERT_EQ(w.progress().state, WizardState::kDone) << w.progress().message << "\n" << all_log(w);
+  const CalibrationResult* r = w.result();
+  ASSERT_NE(r, nullptr);
+  ASSERT_TRUE(r->fit.table_offsets.has_value());
+  const auto& o = *r->fit.table_offsets;
+  std::printf("table offsets: roll %.5f ± %.5f °, pitch %.5f ± %.5f ° (truth 0.4, -0.3); misfit factor %.3f\n",
+              o.value.roll_rad * kRadToDeg, o.se[0] * kRadToDeg, o.value.pitch_rad * kRadToDeg, o.se[1] * kRadToDeg,
+              r->fit.se_inflation);
+  EXPECT_LT(std::abs(o.value.roll_rad - truth.roll_rad), 4.5 * o.se[0]);
+  EXPECT_LT(std::abs(o.value.pitch_rad - truth.pitch_rad), 4.5 * o.se[1]);
+  EXPECT_EQ(r->fit.se_inflation, 1.0);
+  ASSERT_TRUE(r->file.table_offsets.has_value());
+  EXPECT_EQ(r->file.table_offsets->roll_rad, o.value.roll_rad);
+  s.stop();
+}
+
 /// Waits until the wizard collects at `position` with at least `seconds` collected.
 bool collecting_at(const CalibrationWizard& w, int position, double seconds = 0.0) {
   return eventually([&] {

@@ -108,7 +108,8 @@ void check_unit(const Locate& at, const std::string& key, const Vec3& n, const s
   }
 }
 
-void check_covariance(const Locate& at, const std::string& key, const Eigen::MatrixXd& cov, const std::string& label) {
+/// `whose` names the parameters in messages: "channel S1.a", "the table's offsets".
+void check_covariance(const Locate& at, const std::string& key, const Eigen::MatrixXd& cov, const std::string& whose) {
   const Eigen::Index m = cov.rows();
   for (Eigen::Index i = 0; i < m; ++i) {
     for (Eigen::Index j = 0; j < m; ++j) {
@@ -120,7 +121,7 @@ void check_covariance(const Locate& at, const std::string& key, const Eigen::Mat
     for (Eigen::Index j = i + 1; j < m; ++j) {
       if (std::abs(cov(i, j) - cov(j, i)) > kCovSymmetry * scale) {
         bad(at, idx(idx(key, static_cast<std::size_t>(i)), static_cast<std::size_t>(j)),
-            "channel " + label + ": the covariance is not symmetric (" + number_text(cov(i, j)) + " here, " +
+            whose + ": the covariance is not symmetric (" + number_text(cov(i, j)) + " here, " +
                 number_text(cov(j, i)) + " at [" + std::to_string(j + 1) + "][" + std::to_string(i + 1) + "]); " +
                 kRecalibrate);
       }
@@ -133,7 +134,7 @@ void check_covariance(const Locate& at, const std::string& key, const Eigen::Mat
     const double hi = eig.eigenvalues().cwiseAbs().maxCoeff();
     if (lo < -kCovSymmetry * hi) {
       bad(at, key,
-          "channel " + label + ": the covariance is not positive semi-definite (smallest eigenvalue " +
+          whose + ": the covariance is not positive semi-definite (smallest eigenvalue " +
               number_text(lo) + "); " + kRecalibrate);
     }
   }
@@ -206,7 +207,7 @@ void check_channel(const Locate& at, std::size_t i, const CalibrationChannel& ch
             std::to_string(ch.cov.cols()) + "; give " + std::to_string(params) + "×" + std::to_string(params) +
             ", of " + order);
   }
-  check_covariance(at, p + ".cov", ch.cov, label);
+  check_covariance(at, p + ".cov", ch.cov, "channel " + label);
   for (std::size_t k = 0; k < params; ++k) {
     const double from_cov = std::sqrt(std::max(0.0, ch.cov(static_cast<Eigen::Index>(k), static_cast<Eigen::Index>(k))));
     if (std::abs(from_cov - ch.se[k]) > kSeConsistency * std::max(from_cov, ch.se[k])) {
@@ -225,6 +226,38 @@ void check_channel(const Locate& at, std::size_t i, const CalibrationChannel& ch
             " positions");
   }
   check_noise_figures(at, p + ".noise", ch.noise);
+}
+
+/// Larger offsets than this are not a table's mounting error: the table or its angles are wrong.
+constexpr double kMaxTableOffset_rad = 10.0 * kDegToRad;
+
+void check_table_offsets(const Locate& at, const CalibrationTableOffsets& o, CalibrationMode mode) {
+  if (mode != CalibrationMode::kTable) {
+    bad(at, "table_offsets", "a table-free calibration has no table; remove [table_offsets]");
+  }
+  for (const auto& [key, value] : {std::pair{"table_offsets.roll_rad", o.roll_rad},
+                                   std::pair{"table_offsets.pitch_rad", o.pitch_rad}}) {
+    finite(at, key, value);
+    if (std::abs(value) > kMaxTableOffset_rad) {
+      bad(at, key,
+          number_text(value) + " rad is more than 10° of table offset; check the table's angles and its mounting, "
+          "and " + kRecalibrate);
+    }
+  }
+  for (std::size_t k = 0; k < 2; ++k) {
+    finite(at, idx("table_offsets.se", k), o.se[k]);
+    if (o.se[k] < 0.0) bad(at, idx("table_offsets.se", k), number_text(o.se[k]) + " must be ≥ 0 (a standard error)");
+  }
+  check_covariance(at, "table_offsets.cov", o.cov, "the table's offsets");
+  for (std::size_t k = 0; k < 2; ++k) {
+    const auto i = static_cast<Eigen::Index>(k);
+    const double from_cov = std::sqrt(std::max(0.0, o.cov(i, i)));
+    if (std::abs(from_cov - o.se[k]) > kSeConsistency * std::max(from_cov, o.se[k])) {
+      bad(at, idx("table_offsets.se", k),
+          number_text(o.se[k]) + " is not the square root of the covariance's diagonal (" + number_text(from_cov) +
+              "); " + kRecalibrate);
+    }
+  }
 }
 
 void validate_with(const CalibrationFile& f, const Locate& at) {
@@ -255,6 +288,7 @@ void validate_with(const CalibrationFile& f, const Locate& at) {
     }
   }
   positive(at, "provenance.sample_rate_Hz", pr.sample_rate_Hz, " Hz");
+  if (f.table_offsets) check_table_offsets(at, *f.table_offsets, f.mode);
 
   const std::size_t n = f.channels.size();
   if (n < 1 || n > static_cast<std::size_t>(kMaxChannels)) {
@@ -613,6 +647,14 @@ CalibrationFile calibration_from_fit(const estimators::Block& nominal, const est
   f.R_counts2 = noise.R;
   f.R_dof = noise.dof;
   f.c = noise.c;
+  if (fit.table_offsets) {
+    CalibrationTableOffsets o;
+    o.roll_rad = fit.table_offsets->value.roll_rad;
+    o.pitch_rad = fit.table_offsets->value.pitch_rad;
+    o.se = fit.table_offsets->se;
+    o.cov = fit.table_offsets->cov;
+    f.table_offsets = o;
+  }
   validate(f);
   return f;
 }
@@ -675,6 +717,16 @@ std::string calibration_toml(const CalibrationFile& f) {
       }
     }
   }
+  if (f.table_offsets) {
+    const CalibrationTableOffsets& o = *f.table_offsets;
+    s += "\n[table_offsets]\n";
+    s += "# the vertical as the table's outer axis sees it, as table angles (rad): the base's tilt and the roll\n";
+    s += "# encoder's zero (roll), the base's tilt about y (pitch)\n";
+    s += "roll_rad = " + flt(o.roll_rad) + "\n";
+    s += "pitch_rad = " + flt(o.pitch_rad) + "\n";
+    s += "se = [" + flt(o.se[0]) + ", " + flt(o.se[1]) + "]\n";
+    s += "cov = " + matrix_text(o.cov) + "\n";
+  }
   s += "\n[noise]\n";
   s += "# channel covariance of single samples (counts²), rows and columns in channel order\n";
   s += "R_counts2 = " + matrix_text(f.R_counts2) + "\n";
@@ -720,8 +772,9 @@ CalibrationFile parse_calibration_toml(std::string_view text, const std::string&
                std::to_string(kCalibrationSchemaVersion) + "); use a newer RedLab, or recalibrate with this one");
   }
   if (v < 1) r.fail("schema_version", std::to_string(v) + " is not a schema version; this build reads version 1");
-  r.only_keys(doc, {"schema_version", "mode", "provenance", "channel", "noise"}, "",
-              "a calibration file has schema_version, mode, [provenance], [[channel]] tables and [noise]");
+  r.only_keys(doc, {"schema_version", "mode", "provenance", "channel", "table_offsets", "noise"}, "",
+              "a calibration file has schema_version, mode, [provenance], [[channel]] tables, [table_offsets] "
+              "(optional) and [noise]");
 
   CalibrationFile f;
   f.schema_version = static_cast<int>(v);
@@ -764,6 +817,30 @@ CalibrationFile parse_calibration_toml(std::string_view text, const std::string&
                           " channels");
   }
   f.c = Eigen::Map<const Eigen::VectorXd>(c.data(), static_cast<Eigen::Index>(c.size()));
+
+  if (const toml::node* node = r.maybe(doc, "table_offsets", "table_offsets")) {
+    const toml::table& t = r.table(*node, "table_offsets", "[table_offsets]");
+    r.only_keys(t, {"roll_rad", "pitch_rad", "se", "cov"}, "table_offsets.",
+                "[table_offsets] takes roll_rad, pitch_rad, se and cov");
+    const auto req = [&](std::string_view k) -> const toml::node& {
+      return r.need(t, k, "table_offsets." + std::string(k), "[table_offsets] has it (rig/docs/calibration-file.md)");
+    };
+    CalibrationTableOffsets o;
+    o.roll_rad = r.number(req("roll_rad"), "table_offsets.roll_rad");
+    o.pitch_rad = r.number(req("pitch_rad"), "table_offsets.pitch_rad");
+    const std::vector<double> se = r.numbers(req("se"), "table_offsets.se", "of standard errors");
+    if (se.size() != 2) {
+      r.fail("table_offsets.se", std::to_string(se.size()) + " standard errors given; give 2, of (roll, pitch)");
+    }
+    o.se = {se[0], se[1]};
+    const Eigen::MatrixXd cov = r.matrix(req("cov"), "table_offsets.cov", 2);
+    if (cov.rows() != 2 || cov.cols() != 2) {
+      r.fail("table_offsets.cov", "the covariance is " + std::to_string(cov.rows()) + "×" +
+                                      std::to_string(cov.cols()) + "; give 2×2, of (roll, pitch)");
+    }
+    o.cov = cov;
+    f.table_offsets = o;
+  }
 
   validate_with(f, [&r](const std::string& key) { return r.locate(key); });
   return f;

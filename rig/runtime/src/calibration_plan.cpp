@@ -157,7 +157,13 @@ std::string up_label(const Vec3& up_inB) {
   return label + " up";
 }
 
-CalibrationPlan make_calibration_plan(std::string_view spec, const PlanRig& rig) {
+Mat3 base_to_block(const TableAngles& angles, const Mat3& R_BtoT) {
+  return R_BtoT.transpose() * R_TtoW(angles).transpose();
+}
+
+namespace {
+
+CalibrationPlan resolve_plan(std::string_view spec, const PlanRig& rig) {
   if (!(rig.seconds > 0.0) || !std::isfinite(rig.seconds)) {
     throw PlanSpecError(fmt::format("--seconds {} must be a positive number of seconds",
                                     estimators::number_text(rig.seconds)));
@@ -192,6 +198,15 @@ CalibrationPlan make_calibration_plan(std::string_view spec, const PlanRig& rig)
     plan.f_inB.push_back(static_specific_force_inB(p.angles, rig.R_BtoT));
     plan.positions.push_back(std::move(p));
   }
+  return plan;
+}
+
+}  // namespace
+
+CalibrationPlan make_calibration_plan(std::string_view spec, const PlanRig& rig) {
+  CalibrationPlan plan = resolve_plan(spec, rig);
+  plan.R_WtoB.clear();
+  for (const PlanPosition& p : plan.positions) plan.R_WtoB.push_back(base_to_block(p.angles, rig.R_BtoT));
   return plan;
 }
 

@@ -12,6 +12,7 @@
 #include "redlab/estimators/noise.hpp"
 #include "redlab/estimators/number_text.hpp"
 #include "redlab/estimators/stats.hpp"
+#include "redlab/estimators/table_offsets.hpp"
 #include "redlab/rig/table_profile.hpp"
 #include "redlab/rig/table_text.hpp"
 
@@ -145,7 +146,7 @@ std::string PlanCheck::refusal() const {
 
 PlanCheck check_calibration_plan(const CalibrationPlan& plan, const estimators::Block& block,
                                  const ExpectedChannels& expected, const std::optional<TableLimits>& limits,
-                                 bool quadratic) {
+                                 bool quadratic, bool table_offsets) {
   if (plan.positions.size() != plan.f_inB.size()) {
     throw std::invalid_argument(fmt::format("the plan has {} positions and {} specific forces", plan.positions.size(),
                                             plan.f_inB.size()));
@@ -154,9 +155,20 @@ PlanCheck check_calibration_plan(const CalibrationPlan& plan, const estimators::
   if (limits) check.unreachable = plan_limit_problems(plan.positions, *limits);
   check.seconds_each = mean_dwell(plan);
   check.samples_each = static_cast<int>(std::lround(check.seconds_each * expected.noise.sample_rate_Hz));
+  if (table_offsets && plan.R_WtoB.size() != plan.positions.size()) {
+    throw std::invalid_argument(fmt::format("the plan has {} positions and {} attitudes (R_WtoB)", plan.positions.size(),
+                                            plan.R_WtoB.size()));
+  }
+  if (table_offsets && quadratic) {
+    check.unobservable = "the quadratic term and the table's offsets cannot be fitted together; fit one of them";
+    return check;
+  }
   try {
-    check.prediction = estimators::predict_plan(block, plan.f_inB, check.seconds_each, expected.noise,
-                                                expected.scale_counts_per_mps2, quadratic);
+    check.prediction = table_offsets ? estimators::predict_plan_with_table_offsets(
+                                           block, plan.R_WtoB, check.seconds_each, expected.noise,
+                                           expected.scale_counts_per_mps2)
+                                     : estimators::predict_plan(block, plan.f_inB, check.seconds_each, expected.noise,
+                                                                expected.scale_counts_per_mps2, quadratic);
   } catch (const estimators::CalibrationPlanError& e) {
     check.unobservable = e.what();
     check.channel = e.channel();
@@ -186,6 +198,7 @@ struct CalibrationWizard::Machine {
   Session& s;
   const estimators::Block& block;
   const int channels;
+  const Mat3 R_BtoT;  ///< the block's mounting on the table (v_inT = R_BtoT·v_inB)
   std::shared_ptr<SampleTap> tap;
   std::deque<daq::RawSample> pending;
   WizardProgress p;
@@ -225,12 +238,18 @@ struct CalibrationWizard::Machine {
   int collect_n{0};
   int collected{0};
   Vec3 f_sum{Vec3::Zero()};
+  double roll_sum{0.0};   ///< Σ of the truth's angles over the samples kept (rad)
+  double pitch_sum{0.0};
   std::uint32_t last_seq{0};
   std::int64_t first_host_ns{0};
   std::int64_t last_host_ns{0};
 
   Machine(CalibrationWizard& wizard, Session& session)
-      : w(wizard), s(session), block(session.block()), channels(session.block().channel_count()) {
+      : w(wizard),
+        s(session),
+        block(session.block()),
+        channels(session.block().channel_count()),
+        R_BtoT(session.config().table.R_BtoT) {
     p.positions = static_cast<int>(w.plan_.positions.size());
     p.state = WizardState::kStarting;
     p.message = "waiting for the table to be homed and idle";
@@ -392,6 +411,8 @@ struct CalibrationWizard::Machine {
     buf.resize(channels, collect_n);
     collected = 0;
     f_sum.setZero();
+    roll_sum = 0.0;
+    pitch_sum = 0.0;
     tap_dropped = tap->dropped();
     p.message = fmt::format("{}: collecting {} samples", where(), collect_n);
   }
@@ -431,10 +452,20 @@ struct CalibrationWizard::Machine {
   /// the current one.
   bool skip_possible(std::string& why) const {
     std::vector<Vec3> f;
-    for (const PositionRecord& r : accepted) f.push_back(r.f_inB);
-    for (std::size_t i = static_cast<std::size_t>(index) + 1; i < w.plan_.f_inB.size(); ++i) f.push_back(w.plan_.f_inB[i]);
+    std::vector<Mat3> M;
+    for (const PositionRecord& r : accepted) {
+      f.push_back(r.f_inB);
+      M.push_back(base_to_block(r.measured, R_BtoT));
+    }
+    for (std::size_t i = static_cast<std::size_t>(index) + 1; i < w.plan_.f_inB.size(); ++i) {
+      f.push_back(w.plan_.f_inB[i]);
+      if (i < w.plan_.R_WtoB.size()) M.push_back(w.plan_.R_WtoB[i]);
+    }
     try {
       estimators::check_plan(block, f, w.options_.fit.quadratic);
+      if (w.options_.fit.table_offsets) {
+        estimators::check_table_offsets(block, M, w.expected_.noise, w.expected_.scale_counts_per_mps2);
+      }
       return true;
     } catch (const estimators::CalibrationPlanError& e) {
       why = e.what();
@@ -534,6 +565,8 @@ struct CalibrationWizard::Machine {
     last_host_ns = x.host_time_ns;
     last_seq = x.seq;
     f_sum += t.f_inB;
+    roll_sum += t.angles.roll_rad;
+    pitch_sum += t.angles.pitch_rad;
     if (++collected == collect_n) evaluate();
   }
 
@@ -636,6 +669,7 @@ struct CalibrationWizard::Machine {
     r.label = w.plan_.positions[static_cast<std::size_t>(index)].name;
     r.angles = target;
     r.f_inB = f_sum / static_cast<double>(collected);
+    r.measured = TableAngles{roll_sum / collected, pitch_sum / collected};
     r.mean = mean;
     r.samples = buf;
     r.attempts = attempt;
@@ -799,6 +833,7 @@ struct CalibrationWizard::Machine {
       m.mean = r.mean;
       m.samples = static_cast<int>(r.samples.cols());
       m.label = r.label;
+      m.R_WtoB = base_to_block(r.measured, R_BtoT);
       means.push_back(std::move(m));
       prov.samples_per_position.push_back(m.samples);
     }
@@ -967,7 +1002,8 @@ CalibrationWizard::CalibrationWizard(Session& session, CalibrationPlan plan, Cal
                                               number_text(kMinCollectSamples / rate)));
     }
   }
-  check_ = check_calibration_plan(plan_, session_.block(), expected_, options_.limits, options_.fit.quadratic);
+  check_ = check_calibration_plan(plan_, session_.block(), expected_, options_.limits, options_.fit.quadratic,
+                                  options_.fit.table_offsets);
   if (!check_.ok()) throw CalibrationRefusedError(check_);
   WizardProgress p;
   p.positions = static_cast<int>(plan_.positions.size());

@@ -41,7 +41,16 @@ std::string calibration_line(const LoadedCalibration& cal) {
   return fmt::format("calibration file {} ({} calibration of block '{}' on {}, {}, plan {}): fitted axes (up to "
                      "{:.2f}° from nominal), biases, scales and R",
                      f.path.string(), to_string(f.mode), f.provenance.block, f.provenance.rig, f.provenance.date_utc,
-                     f.provenance.plan, cal.applied.largest_axis_change_rad * kRadToDeg);
+                     f.provenance.plan, cal.applied.largest_axis_change_rad * kRadToDeg) +
+         (f.table_offsets ? fmt::format("; the truth takes the table's offsets (roll {:.4f}°, pitch {:.4f}°)",
+                                        f.table_offsets->roll_rad * kRadToDeg, f.table_offsets->pitch_rad * kRadToDeg)
+                          : std::string());
+}
+
+/// The table's offsets a calibration file gives the truth (zero without).
+estimators::TableOffsets offsets_of(const CalibrationFile& f) {
+  return f.table_offsets ? estimators::TableOffsets{f.table_offsets->roll_rad, f.table_offsets->pitch_rad}
+                         : estimators::TableOffsets{};
 }
 }  // namespace
 
@@ -61,6 +70,7 @@ SessionConfig simulated_session_config(const SimBenchOptions& o) {
   const std::vector<SensorModel> models(static_cast<std::size_t>(block.sensor_count()), SensorModel::kAdxl203);
   std::string calibration_text;
   std::optional<LivePipeline::Config> pc;
+  estimators::TableOffsets truth_offsets{};
   // The output filters correlate successive samples' noise; the detector's window sums need it.
   double noise_correlation = nominal_noise_correlation(block, models, o.rate_Hz);
   if (!o.calibration.empty()) {
@@ -82,6 +92,7 @@ SessionConfig simulated_session_config(const SimBenchOptions& o) {
                                       estimators::number_text(cal_rate_Hz), estimators::number_text(o.rate_Hz));
     }
     pc.emplace(cal.applied.block, cal.applied.conversion, cal.applied.noise);
+    truth_offsets = offsets_of(cal.file);
   } else if (o.unit_spread && !o.nominal) {
     const SimTruthCalibration cal = [&] {
       try {
@@ -115,6 +126,7 @@ SessionConfig simulated_session_config(const SimBenchOptions& o) {
     sim.seed = o.seed;
     sim.rate_Hz = o.rate_Hz;
     sim.modbus_port = 0;
+    sim.table_offsets = o.table_tilt;
     c.sim = std::move(sim);
   } else {
     SimProcessSpec p;
@@ -122,11 +134,17 @@ SessionConfig simulated_session_config(const SimBenchOptions& o) {
     p.args = {"--block", o.block, "--rate", estimators::number_text(o.rate_Hz), "--seed", std::to_string(o.seed),
               "--modbus-port", "0"};
     if (o.unit_spread) p.args.push_back("--unit-spread");
+    if (o.table_tilt.roll_rad != 0.0 || o.table_tilt.pitch_rad != 0.0) {
+      p.args.push_back("--table-tilt");
+      p.args.push_back(estimators::number_text(o.table_tilt.roll_rad * kRadToDeg) + "," +
+                       estimators::number_text(o.table_tilt.pitch_rad * kRadToDeg));
+    }
     c.sim = std::move(p);
   }
   c.table.home_on_start = true;
   c.table.poll_period = kTablePollPeriod;
   c.table.rig_name = "simulated rig";
+  c.table.offsets = truth_offsets;
   c.calibration_text = std::move(calibration_text);
   c.source_text = "simulated rig";
   c.rate_Hz = o.rate_Hz;
@@ -165,6 +183,7 @@ SessionConfig rig_session_config(const RigFile& rig, const std::string& calibrat
   }
   c.table.controller = table_controller_config(rig.table);
   c.table.R_BtoT = rig.R_BtoT;
+  if (cal) c.table.offsets = offsets_of(cal->file);
   c.table.rig_table = rig.table;
   c.table.rig_name = rig.name;
   c.table.poll_period = kTablePollPeriod;

@@ -57,7 +57,7 @@ void TableTrack::write(std::int64_t time_ns, double roll, double pitch, std::uin
   e.time_ns.store(time_ns, std::memory_order_relaxed);
   e.roll_rad.store(roll, std::memory_order_relaxed);
   e.pitch_rad.store(pitch, std::memory_order_relaxed);
-  const Vec3 f = (flags & kGap) != 0U ? Vec3::Zero() : static_specific_force_inB(TableAngles{roll, pitch}, R_BtoT_);
+  const Vec3 f = (flags & kGap) != 0U ? Vec3::Zero() : static_specific_force_inB(TableAngles{roll, pitch}, R_BtoT_, offsets_);
   e.f_x.store(f.x(), std::memory_order_relaxed);
   e.f_y.store(f.y(), std::memory_order_relaxed);
   e.f_z.store(f.z(), std::memory_order_relaxed);
@@ -147,7 +147,7 @@ TableTruth TableTrack::newest() const noexcept {
 // TableLink
 
 TableLink::TableLink(TableLinkConfig config)
-    : Component("tilt table"), config_(std::move(config)), track_(config_.R_BtoT) {
+    : Component("tilt table"), config_(std::move(config)), track_(config_.R_BtoT, config_.offsets) {
   view_.endpoint = describe(config_.controller.link);
 }
 

@@ -405,7 +405,7 @@ struct SimulatedRig::Impl {
 
       bool moving = false;
       const TableAngles angles = table_attitude(now, moving);
-      Vec3 f_inB = static_specific_force_inB(angles, config.R_BtoT);
+      Vec3 f_inB = static_specific_force_inB(angles, config.R_BtoT, config.table_offsets);
       if (moving && config.vibration_rms_mps2 > 0.0) {
         const double x = vibration_rng.normal();
         const double y = vibration_rng.normal();
@@ -496,6 +496,12 @@ SimulatedRig::SimulatedRig(SimRigConfig config) : config_(std::move(config)) {
       config_error(os.str());
     }
     if (!c.serial_link.empty()) config_error("a serial link path is only used with the pty link, not with CAN");
+  }
+  for (const double a : {c.table_offsets.roll_rad, c.table_offsets.pitch_rad}) {
+    if (!std::isfinite(a) || std::abs(a) > kMaxSimTableOffset_rad) {
+      config_error("a table offset of " + estimators::number_text(a * kRadToDeg) +
+                   "° is out of range; give at most ±10° (a table's base tilt is a fraction of a degree)");
+    }
   }
   try {
     check_rotation(c.R_BtoT, "simulated rig: mounting rotation R_BtoT");

@@ -6,6 +6,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "redlab/estimators/table_offsets.hpp"
+
 namespace redlab::rig {
 
 namespace {
@@ -56,6 +58,10 @@ Vec3 static_specific_force_inB(const Mat3& R_TtoW, const Mat3& R_BtoT) {
 
 Vec3 static_specific_force_inB(const TableAngles& angles, const Mat3& R_BtoT) {
   return static_specific_force_inB(R_TtoW(angles), R_BtoT);
+}
+
+Vec3 static_specific_force_inB(const TableAngles& angles, const Mat3& R_BtoT, const estimators::TableOffsets& offsets) {
+  return R_BtoT.transpose() * estimators::offset_specific_force(R_TtoW(angles).transpose(), offsets);
 }
 
 TableAngles table_angles_for_up_inT(const Vec3& up_inT) {

@@ -32,7 +32,9 @@
 /// positions assume. The fit cannot tell that common rotation from the channels' own
 /// misalignments: it is part of every channel's tilts. The calibrated axes are therefore the
 /// axes in the frame the table defines, which is the frame the block is used in on the table.
-/// (A table's encoder offsets are not estimated here.)
+/// Two offsets of the table are not a common rotation: the base's tilt and the roll encoder's
+/// zero. The option table_offsets estimates them jointly with the channels when the plan moves
+/// both axes (table_offsets.hpp).
 ///
 /// ## Noise
 /// The samples of one still position are a stationary process with channel covariance R
@@ -98,6 +100,8 @@
 /// Pure: no I/O, no threads. Set-up code: allocates, throws std::invalid_argument naming the
 /// position, channel or field that is wrong.
 
+#include <array>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -125,6 +129,16 @@ struct PositionMean {
   VecN mean;                 ///< counts, one per channel
   int samples{0};            ///< samples averaged (> 0)
   std::string label;         ///< e.g. "+x up" or "roll 30 pitch -45", for messages
+  /// The rotation from the table base's frame to block axes at this position, R_BtoTᵀ·R_TtoWᵀ
+  /// (f_inB = R_WtoB·(0, 0, g) on a level base). Needed only to fit the table's offsets.
+  std::optional<Mat3> R_WtoB;
+};
+
+/// The table's offsets that a table calibration can see (table_offsets.hpp): the vertical in
+/// the frame the outer axis turns in, as the attitude of a table whose vertical it would be.
+struct TableOffsets {
+  double roll_rad{0.0};   ///< β_x: the base's tilt about x plus the roll encoder's zero offset (rad)
+  double pitch_rad{0.0};  ///< β_y: the base's tilt about y (rad)
 };
 
 /// Options of the table fit.
@@ -136,6 +150,8 @@ struct CalibrationFitOptions {
   /// When the residuals' χ² per degree of freedom exceeds its 99.9 % point, the standard errors
   /// are inflated by sqrt(χ²/dof) (something besides the noise, e.g. the table, limits the fit).
   bool inflate_on_misfit{true};
+  /// Fit the table's offsets β too (table_offsets.hpp); every position then needs R_WtoB.
+  bool table_offsets{false};
 };
 
 /// Parameter order of a channel's covariance: kScale, kBias, kTiltU, kTiltW[, kQuadratic].
@@ -158,6 +174,8 @@ struct ChannelFit {
   Eigen::MatrixXd cov;
   double residual_rms_counts{0.0};  ///< RMS of the kept positions' residuals (counts)
   std::vector<int> outliers;  ///< positions whose residual on this channel is an outlier (ascending)
+  /// The outliers left out of this channel's fit (ascending; the others were flagged and kept).
+  std::vector<int> excluded;
   /// Per position: y − model (counts), for every position (an outlier removed from the fit gets
   /// its prediction error).
   std::vector<double> residuals_counts;
@@ -175,6 +193,14 @@ struct CalibrationFit {
   double chi2_per_dof_threshold{0.0};  ///< the 99.9 % point of chi2/dof (0 when dof = 0)
   double se_inflation{1.0};     ///< misfit factor applied to every standard error (1: none)
   double noise_dof_factor{1.0};  ///< rule 6: sqrt(ν/(ν − 2)), applied to every standard error (1: R known)
+  /// With options.table_offsets: the offsets, their standard errors and covariance (rad, rad²),
+  /// scaled like the channels' (se_inflation, noise_dof_factor).
+  struct Offsets {
+    TableOffsets value;
+    std::array<double, 2> se{0.0, 0.0};  ///< (roll, pitch)
+    Eigen::Matrix2d cov{Eigen::Matrix2d::Zero()};
+  };
+  std::optional<Offsets> table_offsets;
   /// The block with the fitted axes (same name and sensors). The two fitted axes of a dual-axis
   /// sensor need not be orthogonal, so the block is validated with a pair tolerance of cosine
   /// 0.1 (5.7°); throws BlockError beyond it, or std::invalid_argument if `nominal` has another
@@ -258,6 +284,8 @@ struct PlanPrediction {
   /// Σ over channels of the trace of the covariance of the same dimensionless parameters: the
   /// A-criterion; smaller is better.
   double trace_covariance{0.0};
+  /// With the offsets estimated (predict_plan_with_table_offsets): their standard errors (rad).
+  std::optional<std::array<double, 2>> table_offsets_se;
 };
 /// `scale_counts_per_mps2` are the nominal scales per channel (the scale sets the size of a's
 /// errors; tilts are taken as 0 and q as 0). Every position gets seconds_each·sample_rate_Hz

@@ -17,6 +17,7 @@
 /// angles in radians in the structs and the file. Set-up code: allocates and throws; nothing
 /// here runs per sample.
 
+#include <array>
 #include <chrono>
 #include <cstdint>
 #include <filesystem>
@@ -103,6 +104,16 @@ struct CalibrationChannel {
   ChannelNoiseFigures noise;
 };
 
+/// The table's offsets a table calibration estimated with the channels (estimators/
+/// table_offsets.hpp): the vertical as the table's outer axis sees it, as the attitude of a table
+/// whose vertical it would be. Optional: written only by `redlab calibrate --table-offsets`.
+struct CalibrationTableOffsets {
+  double roll_rad{0.0};   ///< β_x: the base's tilt about x plus the roll encoder's zero offset (rad)
+  double pitch_rad{0.0};  ///< β_y: the base's tilt about y (rad)
+  std::array<double, 2> se{0.0, 0.0};            ///< standard errors of (roll, pitch) (rad), ≥ 0
+  Eigen::Matrix2d cov{Eigen::Matrix2d::Zero()};  ///< their covariance (rad²)
+};
+
 struct CalibrationFile {
   int schema_version{kCalibrationSchemaVersion};
   CalibrationMode mode{CalibrationMode::kTable};
@@ -115,6 +126,8 @@ struct CalibrationFile {
   double R_dof{0.0};
   /// Integrated autocorrelation per channel: Var(mean of N samples) = R_ii·c_i/N; > 0.
   VecN c;
+  /// The table's offsets, when the calibration estimated them (mode table only).
+  std::optional<CalibrationTableOffsets> table_offsets;
   /// The file it was read from ("" when parsed from text or built in memory).
   std::filesystem::path path;
 

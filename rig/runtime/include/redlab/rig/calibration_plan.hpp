@@ -45,7 +45,13 @@ struct CalibrationPlan {
   std::vector<PlanPosition> positions;
   /// The resting specific force at each position (m/s², block axes).
   std::vector<Vec3> f_inB;
+  /// The rotation from the table base's frame to block axes at each position, R_BtoTᵀ·R_TtoWᵀ
+  /// (what the table's offsets act through; estimators/table_offsets.hpp).
+  std::vector<Mat3> R_WtoB;
 };
+
+/// R_BtoTᵀ·R_TtoW(angles)ᵀ: base frame to block axes for a block mounted by R_BtoT.
+Mat3 base_to_block(const TableAngles& angles, const Mat3& R_BtoT);
 
 /// What a plan is made for.
 struct PlanRig {

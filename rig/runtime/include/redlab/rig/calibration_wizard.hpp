@@ -110,11 +110,13 @@ struct PlanCheck {
 };
 
 /// Checks `plan` for `block` against `limits` (nullopt: not known yet, no reachability check) and
-/// predicts its standard errors with the expected noise. Never throws for a bad plan (the check
+/// predicts its standard errors with the expected noise. With `table_offsets`, the plan must also
+/// separate the table's offsets (estimators::check_table_offsets, through plan.R_WtoB), and the
+/// prediction is the joint one with their standard errors. Never throws for a bad plan (the check
 /// says what is wrong); throws std::invalid_argument for inconsistent sizes.
 PlanCheck check_calibration_plan(const CalibrationPlan& plan, const estimators::Block& block,
                                  const ExpectedChannels& expected, const std::optional<TableLimits>& limits,
-                                 bool quadratic = false);
+                                 bool quadratic = false, bool table_offsets = false);
 
 /// A plan the wizard refuses; what() is PlanCheck::refusal().
 class CalibrationRefusedError : public std::runtime_error {
@@ -234,6 +236,7 @@ struct PositionRecord {
   int index{0};            ///< in the plan
   std::string label;
   TableAngles angles{};    ///< commanded (rad)
+  TableAngles measured{};  ///< mean of the truth's angles over the samples used (rad): what the encoders read
   Vec3 f_inB{Vec3::Zero()};  ///< mean of the truth's specific force over the samples used (m/s²)
   VecN mean;               ///< counts
   Eigen::MatrixXd samples;  ///< channels × N (counts), in time order

@@ -34,6 +34,8 @@ struct SimBenchOptions {
   std::string calibration;
   /// Run the simulator as `exe sim …` in a child process; empty: in this process.
   std::string exe;
+  /// The simulated table's offsets (its base off level, its roll encoder's zero; `--table-tilt`).
+  estimators::TableOffsets table_tilt{};
 };
 
 /// The session of the simulated rig. Throws SessionSetupError (a calibration file that is

@@ -99,7 +99,10 @@ class TableTrack {
  public:
   static constexpr int kCapacity = 128;  ///< 6.4 s of polls at 50 ms
 
-  explicit TableTrack(const Mat3& R_BtoT) : R_BtoT_(R_BtoT) {}
+  /// `offsets`: the table's offsets a calibration found (estimators/table_offsets.hpp); the truth
+  /// then takes the vertical as the outer axis sees it.
+  explicit TableTrack(const Mat3& R_BtoT, const estimators::TableOffsets& offsets = {})
+      : R_BtoT_(R_BtoT), offsets_(offsets) {}
 
   /// Table thread: appends one poll (its time must not go backwards).
   void push(std::int64_t time_ns, const TableStatus& status) noexcept;
@@ -136,6 +139,7 @@ class TableTrack {
   void write(std::int64_t time_ns, double roll, double pitch, std::uint8_t flags) noexcept;
 
   Mat3 R_BtoT_;
+  estimators::TableOffsets offsets_;
   std::array<Entry, kCapacity> entries_{};
   std::atomic<std::uint64_t> count_{0};
   std::atomic<std::int64_t> newest_ns_{INT64_MIN};
@@ -145,6 +149,10 @@ struct TableLinkConfig {
   TableControllerConfig controller{};
   /// How the block is mounted on the table (v_inT = R_BtoT·v_inB).
   Mat3 R_BtoT{Mat3::Identity()};
+  /// The table's offsets from the calibration file in use (its [table_offsets]; zero without):
+  /// the truth's specific force at the table's angles is R_BtoTᵀ·R_TtoWᵀ·g·v(β)
+  /// (static_specific_force_inB with offsets), the frame the calibrated axes were fitted in.
+  estimators::TableOffsets offsets{};
   /// A rig file's table section: its software limits are checked before any move is sent.
   std::optional<RigTable> rig_table;
   std::string rig_name{"simulated rig"};

@@ -61,6 +61,8 @@ namespace redlab::rig {
 /// Sample rates the simulated board runs at (Hz).
 inline constexpr double kSimMinRate_Hz = 10.0;
 inline constexpr double kSimMaxRate_Hz = 2000.0;
+/// Largest table offset the simulator takes (rad): a base tilt is a fraction of a degree.
+inline constexpr double kMaxSimTableOffset_rad = 10.0 * kDegToRad;
 /// Default vibration while the table moves: 0.05 m/s² rms per block axis (≈ 5 mg, an assumption
 /// of the order of a stepper-driven table; it is 5 × the ADXL-203's own 0.0096 m/s² rms noise).
 inline constexpr double kDefaultVibrationRms_mps2 = 0.05;
@@ -92,6 +94,10 @@ struct SimRigConfig {
   std::uint64_t seed{1};            ///< fixes the units, their noise, dropouts and the vibration
   double rate_Hz{500.0};            ///< sample sets per second, kSimMinRate_Hz … kSimMaxRate_Hz
   Mat3 R_BtoT{Mat3::Identity()};    ///< how the block is mounted on the table (v_inT = R_BtoT·v_inB)
+  /// The table's offsets (estimators/table_offsets.hpp): a base off level and a roll encoder's
+  /// zero offset, as the vertical the outer axis sees; zero: a level table with true encoders.
+  /// The encoders (the Modbus registers) still read the commanded angles.
+  estimators::TableOffsets table_offsets{};
   double temperature_degC{25.0};    ///< board and sensor temperature (°C)
   double vibration_rms_mps2{kDefaultVibrationRms_mps2};  ///< per axis while the table moves (m/s²)
 

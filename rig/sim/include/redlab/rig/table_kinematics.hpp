@@ -28,6 +28,7 @@
 
 #include <string_view>
 
+#include "redlab/estimators/calibration.hpp"
 #include "redlab/estimators/types.hpp"
 
 namespace redlab::rig {
@@ -64,6 +65,11 @@ Vec3 static_specific_force_inB(const TableAngles& angles, const Mat3& R_BtoT);
 
 /// The same projection for an attitude already expressed as R_TtoW.
 Vec3 static_specific_force_inB(const Mat3& R_TtoW, const Mat3& R_BtoT);
+
+/// The projection on a table with offsets (estimators/table_offsets.hpp): the true vertical, in
+/// the frame the outer axis turns in, is v(β) instead of (0, 0, 1) (a base off level, a roll
+/// encoder's zero offset), so f_inB = R_BtoTᵀ·R_TtoWᵀ·g·v(β). β = 0 gives the level table's.
+Vec3 static_specific_force_inB(const TableAngles& angles, const Mat3& R_BtoT, const estimators::TableOffsets& offsets);
 
 /// Table angles that bring the table-frame direction `up_inT` (any non-zero vector) to world up,
 /// so that a resting block sees f_inT = g · up_inT / |up_inT|. Every direction is reachable with
