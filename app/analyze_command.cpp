@@ -28,6 +28,7 @@ struct AnalyzeArgs {
   std::string block;
   int max_failures{2};
   bool json{false};
+  bool matrix{false};
   std::string sweep;
   int failed{0};
   double step_deg{1.0};
@@ -369,6 +370,28 @@ void print_reliability(const estimators::Block& block, const an::Reliability& r)
 
 // ---------------------------------------------------------------- modes
 
+/// N, one row per channel (its axis in block axes), then NᵀN: what the lab's questions ask about.
+void print_matrix(const estimators::Block& block) {
+  std::printf("block %s: %d channels on %d sensors\n", block.name().c_str(), block.channel_count(),
+              block.sensor_count());
+  std::printf("N (row i: the axis n_i of channel i in block axes)\n");
+  std::printf("  %-3s %-7s %10s %10s %10s\n", "i", "channel", "x", "y", "z");
+  // Rounding noise below the printed digits shows as 0, not as -0.000000.
+  const auto shown = [](double x) { return std::abs(x) < 5e-7 ? 0.0 : x; };
+  Mat3 NtN = Mat3::Zero();
+  for (int c = 0; c < block.channel_count(); ++c) {
+    const Vec3& n = block.axis_inB(c);
+    NtN += n * n.transpose();
+    std::printf("  %-3d %-7s %+10.6f %+10.6f %+10.6f\n", c + 1, block.channel_label(c).c_str(), shown(n.x()), shown(n.y()),
+                shown(n.z()));
+  }
+  std::printf("NᵀN (trace %.6f = the channel count)\n", NtN.trace());
+  for (int r = 0; r < 3; ++r) {
+    std::printf("  %+10.6f %+10.6f %+10.6f\n", shown(NtN(r, 0)), shown(NtN(r, 1)), shown(NtN(r, 2)));
+  }
+  std::fflush(stdout);
+}
+
 void run(const AnalyzeArgs& a, const AnalyzeOptions& o) {
   const bool rotation = a.sweep == "rotation";
   const bool alpha = a.sweep == "alpha";
@@ -399,6 +422,13 @@ void run(const AnalyzeArgs& a, const AnalyzeOptions& o) {
   }
 
   const estimators::Block block = rig::resolve_block(a.block);  // a bad spec or file: usage (2)
+  if (a.matrix) {
+    if (a.json || given(o.sweep) || a.reliability) {
+      throw UsageError("--matrix prints the block's matrices alone; give it without --json, --sweep or --reliability");
+    }
+    print_matrix(block);
+    return;
+  }
   an::AnalysisOptions options;
   options.p_fa = a.p_fa;
   options.p_md = a.p_md;
@@ -454,11 +484,17 @@ void add_analyze_command(CLI::App& app) {
   auto opts = std::make_shared<AnalyzeOptions>();
   CLI::App* sub = app.add_subcommand(
       "analyze", "Configuration analysis of a block: failure sets, rotation and alpha sweeps, reliability");
+  {
+    std::string presets = "Block presets (BLOCK may also be a block TOML file, rig/docs/block-file.md):\n";
+    for (const std::string& form : estimators::preset_forms()) presets += "  " + form + "\n";
+    sub->footer(presets);
+  }
   sub->add_option("BLOCK", args->block, "preset spec (e.g. n6-cone, cone:5, n4-octa:30) or block TOML file")
       ->required();
   opts->max_failures =
       sub->add_option("--max-failures", args->max_failures, "analyse every set of 0..K failed sensors (default 2)");
   sub->add_flag("--json", args->json, "print JSON (schema in app/docs/analyze.md) instead of tables");
+  sub->add_flag("--matrix", args->matrix, "print the block's N (one row per channel axis) and NᵀN, and exit");
   opts->sweep = sub->add_option("--sweep", args->sweep, "rotation (turn the block about z) or alpha (n4-octa only)");
   opts->failed = sub->add_option("--failed", args->failed, "sensor J (1-based) failed during --sweep rotation");
   opts->step = sub->add_option("--step", args->step_deg, "sweep step in degrees (default 1)");

@@ -13,6 +13,7 @@
 
 #include "command_errors.hpp"
 #include "commands.hpp"
+#include "redlab/rig/calibration_file.hpp"
 #include "suggest.hpp"
 
 namespace {
@@ -115,7 +116,7 @@ bool explain_unknown_word(const CLI::App& app, const std::vector<std::string>& a
 
 int main(int argc, char** argv) {
   CLI::App app{"RedLab - lab bench for redundant blocks of inertial sensors", "redlab"};
-  app.set_version_flag("--version", "redlab 0.1.0");
+  app.set_version_flag("--version", redlab::rig::software_version());  // the project version (CMake)
   redlab::app::add_all_commands(app);
   try {
     app.parse(argc, argv);

@@ -2,6 +2,8 @@
 // The JSON fields checked are the ones app/docs/analyze.md documents.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include "redlab_cli.hpp"
 #include <sys/wait.h>
 #include <unistd.h>
@@ -144,6 +146,34 @@ TEST(AnalyzeCli, UnknownBlockListsThePresets) {
   for (const char* preset : {"n4-octa", "n6-cone", "cone:N", "triad"}) {
     EXPECT_NE(r.err.find(preset), std::string::npos) << "missing " << preset << " in: " << r.err;
   }
+}
+
+TEST(AnalyzeCli, HelpListsThePresetsAsTheBlockAndRigPagesSay) {
+  const RunResult r = run("analyze --help");
+  EXPECT_EQ(r.exit_code, 0);
+  for (const char* form : {"n4-octa[:ALPHA]", "n4-thesis", "n6-cone", "cone:N[:ROT]", "central:N[:ROT]", "dodeca6",
+                           "triad"}) {
+    EXPECT_NE(r.out.find(std::string("  ") + form), std::string::npos) << form << " missing in:\n" << r.out;
+  }
+}
+
+TEST(AnalyzeCli, MatrixPrintsOneRowPerChannelAndTheIsotropicConeGivesTwoTimesI) {
+  // Six axes on the 54.74° cone spread evenly: NᵀN = (n/3)·I = 2·I (Lab 1's isotropy), and every
+  // axis has z = cos 54.74° = 1/√3 = 0.577350.
+  const RunResult r = run("analyze cone:6 --matrix");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  for (int i = 1; i <= 6; ++i) {
+    const std::string row = "  " + std::to_string(i) + "   S" + std::to_string(i) + "      ";
+    EXPECT_NE(r.out.find(row), std::string::npos) << "row " << i << " in:\n" << r.out;
+  }
+  EXPECT_EQ(std::count(r.out.begin(), r.out.end(), '\n'), 1 + 2 + 6 + 1 + 3) << r.out;
+  EXPECT_NE(r.out.find("+0.577350\n"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("NᵀN (trace 6.000000 = the channel count)"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("   +2.000000  +0.000000  +0.000000\n   +0.000000  +2.000000  +0.000000\n"
+                       "   +0.000000  +0.000000  +2.000000\n"),
+            std::string::npos)
+      << r.out;
+  EXPECT_EQ(run("analyze cone:6 --matrix --json").exit_code, 2);
 }
 
 TEST(AnalyzeCli, AMalformedBlockFileIsAUsageErrorNamingTheFile) {

@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <filesystem>
 #include <string>
 
 #include "redlab/rig/block_file.hpp"
@@ -119,6 +120,19 @@ TEST(BlockFile, MissingFileAndUnknownSpecSayWhatToDo) {
     FAIL();
   } catch (const estimators::BlockError& e) {
     EXPECT_NE(std::string(e.what()).find("n4-octa"), std::string::npos);
+  }
+}
+
+TEST(BlockFile, ADirectoryIsNamedAsOne) {
+  // Before: an ifstream on a directory opens and reads nothing, so the message blamed the
+  // content ("no [[sensor]] tables").
+  const std::filesystem::path dir = std::filesystem::temp_directory_path();
+  try {
+    (void)resolve_block(dir.string());
+    FAIL();
+  } catch (const BlockFileError& e) {
+    EXPECT_NE(std::string(e.what()).find(dir.string() + ": is a directory, not a block file"), std::string::npos)
+        << e.what();
   }
 }
 

@@ -8,6 +8,7 @@
 #include <stdexcept>
 #include <string>
 #include <string_view>
+#include <system_error>
 
 #include "redlab/estimators/block.hpp"
 
@@ -31,8 +32,8 @@ estimators::Block load_block_file(const std::filesystem::path& path);
 estimators::Block resolve_block_relative(std::string_view spec, const std::filesystem::path& base_dir);
 
 /// The whole text of a configuration file. Throws `Error` (a std::runtime_error) naming the path,
-/// whether it is missing or unreadable, and `what_to_do`: "PATH: cannot open the KIND file (no
-/// such file); WHAT_TO_DO".
+/// whether it is missing, a directory or unreadable, and `what_to_do`: "PATH: cannot open the KIND
+/// file (no such file); WHAT_TO_DO", "PATH: is a directory, not a KIND file; WHAT_TO_DO".
 template <class Error>
 std::string read_config_file(const std::filesystem::path& path, std::string_view kind,
                              std::string_view what_to_do);
@@ -44,6 +45,10 @@ estimators::Block resolve_block(std::string_view spec_or_path);
 template <class Error>
 std::string read_config_file(const std::filesystem::path& path, std::string_view kind,
                              std::string_view what_to_do) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) {
+    throw Error(path.string() + ": is a directory, not a " + std::string(kind) + " file; " + std::string(what_to_do));
+  }
   std::ifstream in(path, std::ios::binary);
   if (!in) {
     throw Error(path.string() + ": cannot open the " + std::string(kind) + " file (" +
