@@ -735,6 +735,34 @@ TEST(CalibrationSession, RigFileKeyIsRelativeToTheRigFileAndTheOptionOverridesIt
   fs::remove_all(dir);
 }
 
+TEST(CalibrationSession, TheRigFilesRateSetsThePeriodAndTheDetectorsCorrelation) {
+  // rate_hz = 500 with a calibration made at 100 Hz: the calibration's c does not hold at 500 Hz,
+  // so the detector takes the sensors' filter figure there; at 100 Hz it takes the file's. Without
+  // a calibration the rate still sets the period and the filter figure (before: 0 Hz, ρ = 0).
+  const fs::path dir = temp_dir("rigrate");
+  fs::create_directories(dir / "cals");
+  write_calibration_file(test::truth_calibration_file(octa(), 6), dir / "cals" / "octa.toml");
+  const std::string with_rate = replaced(kRigText, "model = \"adxl203\"\n", "model = \"adxl203\"\nrate_hz = 500\n");
+  ASSERT_NE(with_rate, kRigText);
+  const RigFile fast = parse_rig_toml(with_rate, (dir / "bench.toml").string(), dir);
+  const std::vector<SensorModel> models(4, SensorModel::kAdxl203);
+  const SessionConfig c = rig_session_config(fast);
+  EXPECT_EQ(c.rate_Hz, 500.0);
+  EXPECT_DOUBLE_EQ(c.pipeline.nominal_sample_period_s, 1.0 / 500.0);
+  EXPECT_DOUBLE_EQ(c.pipeline.bank.fdi.noise_correlation, nominal_noise_correlation(octa(), models, 500.0));
+  expect_has(c.calibration_text, "measured at 100 Hz, so the detector uses the sensors' filter figure at the board's 500 Hz");
+  const RigFile plain = parse_rig_toml(replaced(with_rate, "calibration = \"cals/octa.toml\"\n", ""), "p.toml", dir);
+  const SessionConfig n = rig_session_config(plain);
+  EXPECT_EQ(n.rate_Hz, 500.0);
+  EXPECT_DOUBLE_EQ(n.pipeline.bank.fdi.noise_correlation, nominal_noise_correlation(octa(), models, 500.0));
+  const RigFile same = parse_rig_toml(replaced(with_rate, "rate_hz = 500", "rate_hz = 100"), "p.toml", dir);
+  const SessionConfig s = rig_session_config(same);
+  EXPECT_EQ(s.rate_Hz, 100.0);
+  EXPECT_DOUBLE_EQ(s.pipeline.bank.fdi.noise_correlation,
+                   apply_calibration(load_calibration_file(dir / "cals" / "octa.toml"), octa()).noise_correlation);
+  fs::remove_all(dir);
+}
+
 // ---------------------------------------------------------------------------------------------
 // Diff and the misalignment's standard error
 

@@ -3,6 +3,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 #include <string>
 #include <unistd.h>
 
@@ -46,6 +47,7 @@ TEST(RigFile, ExampleSerialRigReadsEveryField) {
   EXPECT_EQ(rig.block.sensor_count(), 4);
   EXPECT_EQ(rig.sensor_board.transport, BoardTransport::kSerial);
   EXPECT_EQ(rig.sensor_board.baud, 921600U);
+  EXPECT_EQ(rig.sensor_board.rate_Hz, std::optional<double>(100.0));
   ASSERT_EQ(rig.sensor_board.models.size(), 4U);
   for (const SensorModel m : rig.sensor_board.models) {
     EXPECT_EQ(m, SensorModel::kAdxl203);
@@ -144,6 +146,15 @@ TEST(RigFile, TransportAndEndpointMistakesAreNamed) {
   expect_has(error_of(kSerialHead + "[table]\nmodbus = \"rtu\"\ndevice = \"/dev/ttyS1\"\nunit = 0\n"),
              "lab-rig.toml:9: table.unit: 0 is out of range; give 1 … 247");
   expect_has(error_of(kSerialHead), "lab-rig.toml:1: table: missing");
+}
+
+TEST(RigFile, TheBoardsRateIsOptionalAndCheckedWithItsLine) {
+  EXPECT_FALSE(parse_rig_toml(kSerialHead + kTcpTable, "lab-rig.toml", ".").sensor_board.rate_Hz.has_value());
+  EXPECT_EQ(parse_rig_toml(kSerialHead + "rate_hz = 2000\n" + kTcpTable, "lab-rig.toml", ".").sensor_board.rate_Hz,
+            std::optional<double>(2000.0));
+  expect_has(error_of(kSerialHead + "rate_hz = 0\n" + kTcpTable),
+             "lab-rig.toml:6: sensor_board.rate_hz: 0 is not a sample rate");
+  expect_has(error_of(kSerialHead + "rate_hz = \"fast\"\n" + kTcpTable), "sensor_board.rate_hz: expected a number");
 }
 
 TEST(RigFile, SensorModelsMustMatchTheBlock) {

@@ -10,6 +10,7 @@
 
 #include "redlab/daq/can_codec.hpp"
 #include "redlab/daq/serial_port.hpp"
+#include "redlab/estimators/number_text.hpp"
 #include "redlab/rig/block_file.hpp"
 
 namespace redlab::rig {
@@ -128,9 +129,9 @@ estimators::Block read_block(const toml::node& node, const std::string& source, 
 
 RigSensorBoard read_board(const toml::table& t, const estimators::Block& block, const std::string& source) {
   const std::string p = "sensor_board.";
-  only_keys(t, {"transport", "device", "baud", "interface", "base_id", "model", "models"}, source, p,
+  only_keys(t, {"transport", "device", "baud", "interface", "base_id", "model", "models", "rate_hz"}, source, p,
             "[sensor_board] takes transport, device and baud (serial), interface and base_id (can), "
-            "and model or models");
+            "model or models, and rate_hz");
   RigSensorBoard board;
   const std::string where = at(source, t.source());
   const toml::node* transport = t.get("transport");
@@ -190,6 +191,16 @@ RigSensorBoard read_board(const toml::table& t, const estimators::Block& block, 
   } else {
     fail(at(source, transport->source()), p + "transport",
          "'" + kind + "' is not a board transport; use \"serial\" or \"can\"");
+  }
+
+  if (const toml::node* rate = t.get("rate_hz")) {
+    const double hz = number(*rate, source, p + "rate_hz");
+    if (!(hz > 0.0) || !(hz <= kMaxBoardRate_Hz)) {
+      fail(at(source, rate->source()), p + "rate_hz",
+           estimators::number_text(hz) + " is not a sample rate; give the board's sample sets per second, above 0 "
+           "and at most 100000");
+    }
+    board.rate_Hz = hz;
   }
 
   const toml::node* model = t.get("model");

@@ -165,10 +165,34 @@ SessionConfig rig_session_config(const RigFile& rig, const std::string& calibrat
                                                              cal->applied.noise))
                         : SessionConfig(LivePipeline::Config(rig.block, nominal_conversions(rig.block, board.models),
                                                              nominal_channel_noise(rig.block, board.models)));
+  // The board's rate (the rig file's rate_hz) sets the nominal sample period and the detector's
+  // correction for the sensors' correlated noise. A calibration's c holds at the rate it was
+  // measured at: it is used when the rates agree (or the file gives none, then the board is taken
+  // to run at the calibration's rate); at another rate the sensor models' filter ρ is.
+  std::string rate_text;
+  if (board.rate_Hz) {
+    c.rate_Hz = *board.rate_Hz;
+    c.pipeline.nominal_sample_period_s = 1.0 / *board.rate_Hz;
+  }
   if (cal) {
-    // The board's rate is not in the rig file: the calibration's c holds at the rate it was
-    // measured at, so the detector assumes the board still runs at that rate.
-    c.pipeline.bank.fdi.noise_correlation = cal->applied.noise_correlation;
+    const double cal_rate_Hz = cal->file.provenance.sample_rate_Hz;
+    if (!board.rate_Hz || std::abs(cal_rate_Hz - *board.rate_Hz) <= 1e-9 * cal_rate_Hz) {
+      c.pipeline.bank.fdi.noise_correlation = cal->applied.noise_correlation;
+      if (!board.rate_Hz) {
+        c.rate_Hz = cal_rate_Hz;
+        c.pipeline.nominal_sample_period_s = 1.0 / cal_rate_Hz;
+        rate_text = fmt::format("; the detector assumes the board runs at the calibration's {} Hz (the rig file gives "
+                                "no rate_hz)",
+                                estimators::number_text(cal_rate_Hz));
+      }
+    } else {
+      c.pipeline.bank.fdi.noise_correlation = nominal_noise_correlation(rig.block, board.models, *board.rate_Hz);
+      rate_text = fmt::format("; its noise correlation was measured at {} Hz, so the detector uses the sensors' filter "
+                              "figure at the board's {} Hz",
+                              estimators::number_text(cal_rate_Hz), estimators::number_text(*board.rate_Hz));
+    }
+  } else if (board.rate_Hz) {
+    c.pipeline.bank.fdi.noise_correlation = nominal_noise_correlation(rig.block, board.models, *board.rate_Hz);
   }
   if (board.transport == BoardTransport::kSerial) {
     daq::SerialConfig serial;
@@ -188,10 +212,8 @@ SessionConfig rig_session_config(const RigFile& rig, const std::string& calibrat
   c.table.rig_name = rig.name;
   c.table.poll_period = kTablePollPeriod;
   c.source_text = fmt::format("rig {} ({})", rig.name, rig.path.string());
-  c.calibration_text =
-      cal ? calibration_line(*cal) + fmt::format("; the detector assumes the board runs at the calibration's {} Hz",
-                                                 estimators::number_text(cal->file.provenance.sample_rate_Hz))
-          : std::string("nominal conversion of each sensor model (datasheet; no calibration file given)");
+  c.calibration_text = cal ? calibration_line(*cal) + rate_text
+                          : std::string("nominal conversion of each sensor model (datasheet; no calibration file given)");
   return c;
 }
 

@@ -49,7 +49,13 @@ struct RigSensorBoard {
   std::uint32_t base_id{0x100};  ///< can: base identifier of the board (multiple of 16, ≤ 0x7F0)
   /// Model of each Block sensor, in block order (same length as Block::sensor_count()).
   std::vector<SensorModel> models;
+  /// The board's sample rate (`rate_hz`, sample sets per second, > 0 and at most kMaxBoardRate_Hz);
+  /// nullopt when the file does not give it.
+  std::optional<double> rate_Hz;
 };
+
+/// Highest board sample rate a rig file may give (Hz).
+inline constexpr double kMaxBoardRate_Hz = 100'000.0;
 
 /// How the tilt table is reached and what the rig allows it to do.
 struct RigTable {
