@@ -33,3 +33,5 @@ target_sources(redlab_app PRIVATE cal_command.cpp)
 target_sources(redlab_app PRIVATE calibrate_command.cpp)
 # -- noise --
 target_sources(redlab_app PRIVATE noise_command.cpp)
+# -- record --
+target_sources(redlab_app PRIVATE record_command.cpp)

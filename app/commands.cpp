@@ -18,6 +18,9 @@ void add_all_commands(CLI::App& app) {
   add_cal_command(app);
   // -- noise --
   add_noise_command(app);
+  // -- record --
+  add_record_command(app);
+  add_session_command(app);
 }
 
 }  // namespace redlab::app

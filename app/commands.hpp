@@ -44,6 +44,12 @@ void add_calibrate_command(CLI::App& app);
 /// `redlab noise ... --out FILE`: noise characterisation of a still capture (app/docs/noise.md).
 void add_noise_command(CLI::App& app);
 
+// -- record --
+/// `redlab record ... --out FILE`: a session recorded into a session file (app/docs/record.md).
+void add_record_command(CLI::App& app);
+/// `redlab session info FILE`, `redlab session list DIR`: what session files hold (app/docs/record.md).
+void add_session_command(CLI::App& app);
+
 /// Builds the whole command line.
 void add_all_commands(CLI::App& app);
 

@@ -96,6 +96,11 @@ target_sources(redlab_rig_runtime PRIVATE runtime/src/table_free_run.cpp)
 # -- noise capture --
 # A still capture through a sample tap, for `redlab noise` (still_capture.hpp).
 target_sources(redlab_rig_runtime PRIVATE runtime/src/still_capture.cpp)
+# -- recording: session files --
+# The session file (SQLite in WAL mode, rig/docs/session-file.md) and the recorder that writes it.
+find_package(SQLite3 REQUIRED)
+target_sources(redlab_rig_runtime PRIVATE runtime/src/session_file.cpp runtime/src/recorder.cpp)
+target_link_libraries(redlab_rig_runtime PRIVATE SQLite::SQLite3)
 
 # ---- all of rig/
 add_library(redlab_rig INTERFACE)

@@ -80,3 +80,11 @@ redlab_add_test(test_app_table_free_cli
   LIBS redlab::rig fmt::fmt)
 target_compile_definitions(test_app_table_free_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
 add_dependencies(test_app_table_free_cli redlab)
+# -- record --
+# `redlab record`, `redlab session info|list` against the simulated rig as their child; the files
+# read back with rig::SessionFileReader.
+redlab_add_test(test_app_record_cli
+  SOURCES test_record_cli.cpp
+  LIBS redlab::rig)
+target_compile_definitions(test_app_record_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
+add_dependencies(test_app_record_cli redlab)

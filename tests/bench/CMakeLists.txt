@@ -36,3 +36,8 @@ redlab_set_warnings(bench_table_free)
 add_executable(bench_allan bench_allan.cpp)
 target_link_libraries(bench_allan PRIVATE redlab::estimators benchmark::benchmark)
 redlab_set_warnings(bench_allan)
+# -- record: session file writer against a bare SQLite bulk insert --
+find_package(SQLite3 REQUIRED)
+add_executable(bench_recorder bench_recorder.cpp)
+target_link_libraries(bench_recorder PRIVATE redlab::rig SQLite::SQLite3 fmt::fmt benchmark::benchmark)
+redlab_set_warnings(bench_recorder)

@@ -81,3 +81,27 @@ redlab_add_test(test_rig_sample_file
 redlab_add_test(test_rig_still_capture
   SOURCES test_still_capture.cpp
   LIBS redlab::rig)
+# -- recording: session files and the recorder --
+# The session file's round trip, refusals and creation rules (SQLite, rig/docs/session-file.md);
+# the tests open the files with the plain SQLite library too, as another program would.
+find_package(SQLite3 REQUIRED)
+redlab_add_test(test_rig_session_file
+  SOURCES test_session_file.cpp
+  LIBS redlab::rig SQLite::SQLite3)
+# The recorder on the in-process simulated rig, and in recorder_driver (a recording process, test-only)
+# killed with SIGKILL at random moments and run under RLIMIT_FSIZE. The sanitizer builds kill it
+# fewer times: the crash guarantee is the file's, and their slower start-up would take minutes.
+add_executable(recorder_driver recorder_driver.cpp)
+target_link_libraries(recorder_driver PRIVATE redlab::rig fmt::fmt)
+redlab_set_warnings(recorder_driver)
+redlab_add_test(test_rig_recorder
+  SOURCES test_recorder.cpp
+  LIBS redlab::rig SQLite::SQLite3 fmt::fmt)
+add_dependencies(test_rig_recorder recorder_driver)
+if(REDLAB_SANITIZE OR REDLAB_TSAN)
+  set(redlab_recorder_kills 20)
+else()
+  set(redlab_recorder_kills 200)
+endif()
+target_compile_definitions(test_rig_recorder PRIVATE RECORDER_DRIVER="$<TARGET_FILE:recorder_driver>"
+  RECORDER_KILLS=${redlab_recorder_kills})
