@@ -2,12 +2,14 @@
 // rig::TableController. Degrees on the command line; the page is app/docs/table.md.
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <functional>
 #include <memory>
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <thread>
 
 #include <fmt/format.h>
 
@@ -63,6 +65,7 @@ struct Connected {
   std::optional<rig::RigFile> rig;
   std::unique_ptr<rig::TableController> controller;
   std::string endpoint;
+  std::chrono::milliseconds poll_period{};  ///< status polling interval of --wait
 };
 
 Connected connect(const TableArgs& args) {
@@ -74,9 +77,35 @@ Connected connect(const TableArgs& args) {
     throw UsageError(e.what());  // a bad link option or rig file
   }
   c.endpoint = rig::describe(config.link);
+  c.poll_period = config.poll_period;
   c.controller = std::make_unique<rig::TableController>(config);
   check(c.controller->connect());
   return c;
+}
+
+/// The "last refusal" line. REJECT_REASON keeps the latest refusal until another command is
+/// refused (rig/docs/tilt-table-modbus.md), so a refusal whose cause the status shows cleared
+/// (the table homed, the e-stop reset, no fault latched) is history, not the table's state.
+std::string refusal_text(const rig::TableStatus& s) {
+  switch (s.last_rejection) {
+    case rig::TableCommandResult::kAccepted:
+      return "none";
+    case rig::TableCommandResult::kNotHomed:
+      if (s.homed) return "none in force (an earlier command came before the table was homed)";
+      break;
+    case rig::TableCommandResult::kEStopActive:
+      if (!s.estop) return "none in force (an earlier command came during an e-stop, reset since)";
+      break;
+    case rig::TableCommandResult::kFaultLatched:
+    case rig::TableCommandResult::kCauseStillPresent:
+      if (s.fault == rig::TableFault::kNone) {
+        return "none in force (an earlier command came while a fault was latched, reset since)";
+      }
+      break;
+    default:
+      break;
+  }
+  return rig::to_string(s.last_rejection);
 }
 
 void print_status(const rig::TableStatus& s, const rig::TableLimits& limits, const std::string& endpoint) {
@@ -94,8 +123,7 @@ void print_status(const rig::TableStatus& s, const rig::TableLimits& limits, con
   } else {
     std::printf("fault: %s (%s axis)\n", rig::to_string(s.fault), rig::to_string(s.fault_axis));
   }
-  std::printf("last refusal: %s\n",
-              s.last_rejection == rig::TableCommandResult::kAccepted ? "none" : rig::to_string(s.last_rejection));
+  std::printf("last refusal: %s\n", refusal_text(s).c_str());
   std::printf("limits: roll [%.3f°, %.3f°] pitch [%.3f°, %.3f°] speed %.2f°/s\n", limits.roll.min_rad * kRadToDeg,
               limits.roll.max_rad * kRadToDeg, limits.pitch.min_rad * kRadToDeg, limits.pitch.max_rad * kRadToDeg,
               limits.max_speed_rad_s * kRadToDeg);
@@ -108,14 +136,46 @@ void run_status(const TableArgs& args) {
   print_status(s, *c.controller->limits(), c.endpoint);
 }
 
-void wait_and_report(rig::TableController& controller, std::chrono::milliseconds wait, const char* what) {
-  const rig::TableResult r = controller.wait_in_position(wait);
-  if (r.error == rig::TableError::kTimeout) {
-    throw CommandError(kExitNotInPosition, fmt::format("{}: {}", what, r.message));
+/// --wait (app/docs/table.md "Waiting"): polls the status every poll period until the move or
+/// homing run has ended or `wait` runs out (exit 4). Each poll is one wait_in_position() call
+/// with no time of its own: it reads the status once and words the outcome (in position, or
+/// stopped, e-stop, fault: exit 1). A poll that fails ends the wait at once as a link failure
+/// (exit 3): a table that does not answer is not "still moving", and waiting on would only hide
+/// that nobody watches the motion. The controller reports both "still moving" and "no reply"
+/// as kTimeout; the link's reply count tells them apart.
+void wait_and_report(Connected& c, std::chrono::milliseconds wait, const char* what) {
+  using Clock = std::chrono::steady_clock;
+  const auto deadline = Clock::now() + wait;
+  for (;;) {
+    const std::uint64_t replies = c.controller->link().counters().replies;
+    const rig::TableResult r = c.controller->wait_in_position(std::chrono::milliseconds{0});
+    const bool answered = c.controller->link().counters().replies > replies;
+    if (r.ok()) {
+      break;
+    }
+    if (!answered) {  // no reply in time, a broken connection, an invalid or exception reply
+      std::string why = c.controller->link().last_error().message;
+      if (!why.empty() && why.back() == '.') why.pop_back();
+      throw CommandError(kExitLink, fmt::format("{}: the table stopped answering while waiting for it to be in "
+                                                "position: {}. It may still be moving: check it with `redlab table "
+                                                "status` once the link is back, and stop it (`redlab table stop`, "
+                                                "or its own emergency stop) if needed",
+                                                what, why));
+    }
+    if (r.error != rig::TableError::kTimeout) {
+      check(r);  // e-stop, fault, stopped before the target: exit 1
+    }
+    const auto now = Clock::now();
+    if (now >= deadline) {
+      throw CommandError(kExitNotInPosition,
+                         fmt::format("{}: tilt table: not in position after {} ms; the table is still moving (the "
+                                     "move goes on; `redlab table stop` cancels it)",
+                                     what, wait.count()));
+    }
+    std::this_thread::sleep_for(std::min<Clock::duration>(c.poll_period, deadline - now));
   }
-  check(r);
   rig::TableStatus s;
-  check(controller.poll_status(s));
+  check(c.controller->poll_status(s));
   std::printf("in position: %s\n", angles_text(s.actual).c_str());
 }
 
@@ -137,7 +197,8 @@ void run_move(const TableArgs& args) {
   check(c.controller->move_to(target, speed_rad_s));
   std::printf("move accepted: %s at %.2f°/s\n", angles_text(target).c_str(), speed_rad_s * kRadToDeg);
   if (wait) {
-    wait_and_report(*c.controller, *wait, "move");
+    std::fflush(stdout);  // seen at once, also through a pipe, while the wait goes on
+    wait_and_report(c, *wait, "move");
   }
 }
 
@@ -150,7 +211,8 @@ void run_home(const TableArgs& args) {
   check(c.controller->home());
   std::printf("homing started\n");
   if (wait) {
-    wait_and_report(*c.controller, *wait, "home");
+    std::fflush(stdout);
+    wait_and_report(c, *wait, "home");
   }
 }
 

@@ -95,6 +95,7 @@ void SerialDecoder::reset() {
   hunt_skipped_ = 0;
   pending_size_ = 0;
   have_seq_ = false;
+  last_frame_size_ = 0;
 }
 
 void SerialDecoder::reject(FrameError e, std::size_t bytes) {
@@ -149,6 +150,15 @@ bool SerialDecoder::decode_frame(std::span<const std::uint8_t> encoded, RawSampl
     reject(e, encoded.size());
     return false;
   }
+  // A byte-for-byte repeat of the frame accepted just before (same sequence number, same
+  // readings, same CRC) carries nothing new: drop it. Any other frame with that sequence number
+  // is a backward step, delivered and counted as a restart below (serial-protocol.md).
+  if (size == last_frame_size_ && std::memcmp(frame_, last_frame_, size) == 0) {
+    ++counters_.duplicate_frames;
+    return false;
+  }
+  std::memcpy(last_frame_, frame_, size);
+  last_frame_size_ = size;
 
   const std::size_t w = frame_[kOffWidth];
   const std::uint8_t n = frame_[kOffChannels];

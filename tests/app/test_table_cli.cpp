@@ -7,18 +7,23 @@
 #include <fcntl.h>
 #include <poll.h>
 #include <pty.h>
+#include <signal.h>
 #include <sys/wait.h>
 #include <termios.h>
 #include <unistd.h>
 
 #include <array>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <optional>
 #include <string>
 #include <thread>
+#include <vector>
 
+#include "redlab/rig/table_controller.hpp"
 #include "redlab/rig/table_server.hpp"
 
 namespace redlab::rig {
@@ -149,6 +154,147 @@ TEST_F(TableCli, RigFileSuppliesTheEndpointAndItsOwnLimits) {
   expect_has(r.err, "speed 25°/s");
   EXPECT_EQ(run("table move 10 0 --wait 20 --rig '" + path + "'").exit_code, 0);
   std::remove(path.c_str());
+}
+
+/// `redlab ARGS...` as a child process: stdin from /dev/null, stdout on a pipe read line by line,
+/// stderr in a file. For tests that act while it runs. Killed (and reaped) when it goes out of scope.
+class RedlabProcess {
+ public:
+  RedlabProcess(const std::vector<std::string>& args, std::string stderr_path) : err_path_(std::move(stderr_path)) {
+    int out[2];
+    if (pipe2(out, O_CLOEXEC) != 0) {
+      ADD_FAILURE() << "pipe2 failed";
+      return;
+    }
+    std::vector<std::string> argv_s{REDLAB_BINARY};
+    argv_s.insert(argv_s.end(), args.begin(), args.end());
+    std::vector<char*> argv;
+    for (std::string& a : argv_s) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    pid_ = fork();
+    if (pid_ == 0) {
+      const int in = open("/dev/null", O_RDONLY);
+      const int err = open(err_path_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
+      if (in >= 0) dup2(in, STDIN_FILENO);
+      dup2(out[1], STDOUT_FILENO);
+      if (err >= 0) dup2(err, STDERR_FILENO);
+      execv(argv[0], argv.data());
+      _exit(127);
+    }
+    close(out[1]);
+    stdout_ = out[0];
+  }
+  ~RedlabProcess() {
+    if (pid_ > 0 && !exit_code_) {
+      kill(pid_, SIGKILL);  // also ends a stopped process
+      waitpid(pid_, nullptr, 0);
+    }
+    if (stdout_ >= 0) close(stdout_);
+    std::remove(err_path_.c_str());
+  }
+  RedlabProcess(const RedlabProcess&) = delete;
+  RedlabProcess& operator=(const RedlabProcess&) = delete;
+
+  /// The next stdout line, or nullopt if none completes within `timeout` (or stdout ended).
+  std::optional<std::string> line(std::chrono::milliseconds timeout = std::chrono::seconds(10)) {
+    const auto deadline = std::chrono::steady_clock::now() + timeout;
+    for (;;) {
+      if (const std::size_t nl = buffer_.find('\n'); nl != std::string::npos) {
+        std::string l = buffer_.substr(0, nl);
+        buffer_.erase(0, nl + 1);
+        return l;
+      }
+      const auto left =
+          std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+      pollfd p{stdout_, POLLIN, 0};
+      if (left.count() <= 0 || poll(&p, 1, static_cast<int>(left.count())) <= 0) return std::nullopt;
+      char buf[512];
+      const ssize_t n = read(stdout_, buf, sizeof buf);
+      if (n <= 0) return std::nullopt;
+      buffer_.append(buf, static_cast<std::size_t>(n));
+    }
+  }
+  /// Stops the process (SIGSTOP) and returns once it really is stopped, like a hung device.
+  void freeze() const {
+    kill(pid_, SIGSTOP);
+    int status = 0;
+    waitpid(pid_, &status, WUNTRACED);
+  }
+  void thaw() const { kill(pid_, SIGCONT); }
+  /// The exit status once the process ended within `timeout` (-1: killed by a signal).
+  std::optional<int> wait_exit(std::chrono::milliseconds timeout) {
+    const auto deadline = std::chrono::steady_clock::now() + timeout;
+    while (!exit_code_ && std::chrono::steady_clock::now() < deadline) {
+      int status = 0;
+      if (waitpid(pid_, &status, WNOHANG) == pid_) {
+        exit_code_ = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+      } else {
+        // A child's exit has no pollable descriptor here; look again shortly (bounded by deadline).
+        std::this_thread::sleep_for(std::chrono::milliseconds(2));
+      }
+    }
+    return exit_code_;
+  }
+  std::string stderr_text() const {
+    std::ifstream in(err_path_);
+    return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+  }
+
+ private:
+  std::string err_path_;
+  pid_t pid_{-1};
+  int stdout_{-1};
+  std::string buffer_;
+  std::optional<int> exit_code_;
+};
+
+TEST(TableCliHungTable, ASimFrozenMidMoveEndsTheWaitWithExitThreeWithinOneRequest) {
+  const std::string tmp = testing::TempDir() + "table_cli_hung_" + std::to_string(getpid());
+  RedlabProcess sim({"sim", "--modbus-port", "0"}, tmp + "_sim.stderr");
+  std::string port;
+  for (std::optional<std::string> l = sim.line(); l && *l != "ready"; l = sim.line()) {
+    if (l->rfind("modbus-tcp: ", 0) == 0) port = l->substr(l->rfind(':') + 1);
+  }
+  ASSERT_FALSE(port.empty()) << "no modbus-tcp line from redlab sim; stderr:\n" << sim.stderr_text();
+  ASSERT_EQ(run("table home --wait 20 --port " + port).exit_code, 0);
+
+  // 50° at 1°/s takes 50 s: the table is still moving when the sim freezes, long before --wait 20 ends.
+  RedlabProcess move({"table", "move", "50", "0", "--speed", "1", "--wait", "20", "--port", port},
+                     tmp + "_move.stderr");
+  // Mid-move: the test's own master sees the table moving towards the command's target.
+  TableControllerConfig watch_config;
+  watch_config.link.endpoint = daq::ModbusTcpEndpoint{"127.0.0.1", static_cast<std::uint16_t>(std::stoi(port))};
+  TableController watch(watch_config);
+  ASSERT_TRUE(watch.connect().ok());
+  TableStatus s;
+  const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+  while (!(watch.poll_status(s).ok() && s.moving && std::abs(s.target.roll_rad - 50.0 * kDegToRad) < 1e-3) &&
+         std::chrono::steady_clock::now() < give_up) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  ASSERT_TRUE(s.moving) << "the move never started; stderr:\n" << move.stderr_text();
+  sim.freeze();  // SIGSTOP: the kernel keeps the connection up, but nothing answers
+  const auto t0 = std::chrono::steady_clock::now();
+  const std::optional<int> code = move.wait_exit(std::chrono::seconds(30));
+  const double waited_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  sim.thaw();
+
+  // table.md: while waiting, the status is polled every 50 ms and each request is bounded by
+  // 300 ms; the first request with no reply ends the command with exit 3. So the command ends at
+  // most one poll period plus one request after the freeze: 350 ms. 2 s more covers a loaded
+  // machine scheduling two processes late; it is still far from --wait's 20 s, after which the
+  // command used to end with exit 4, "not in position".
+  constexpr double kPollPeriodMs = 50.0;
+  constexpr double kRequestTimeoutMs = 300.0;
+  constexpr double kSchedulingSlackMs = 2000.0;
+  ASSERT_TRUE(code.has_value()) << "still running 30 s after the freeze";
+  EXPECT_EQ(*code, 3) << move.stderr_text();
+  EXPECT_LT(waited_ms, kPollPeriodMs + kRequestTimeoutMs + kSchedulingSlackMs);
+  const std::string err = move.stderr_text();
+  expect_has(err, "redlab table: move: the table stopped answering while waiting");
+  expect_has(err, "127.0.0.1:" + port);
+  expect_has(err, "no reply within");
+  expect_has(err, "redlab table status");
 }
 
 TEST(TableCliErrors, NoTableNamesTheEndpointAndExitsThree) {

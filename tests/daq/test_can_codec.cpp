@@ -307,6 +307,36 @@ TEST(CanReassembler, DropsASetWithTwoDifferentCopiesOfOneFrame) {
   EXPECT_EQ(r.counters().orphan_frames, 0U);
 }
 
+TEST(CanReassembler, AConflictingHeaderDropsTheOpenSetAsMalformedAndIncomplete) {
+  // can-mapping.md "Which counter": a header with the open set's seq but other content.
+  const std::vector<CanFrame> f = encode(sample_for(5, 8, CanWidth::k16), CanWidth::k16);  // header, status, 3 data
+  CanFrame conflicting = f[0];
+  conflicting.data[4] ^= 0x01;  // same seq (bytes 0-3), another device time
+  std::vector<CanFrame> stream{f[0], f[1], conflicting, f[2], f[3], f[4]};
+  CanReassembler r;
+  EXPECT_TRUE(feed_all(r, stream).empty());
+  EXPECT_EQ(r.last_error(), CanFrameError::kConflict);
+  EXPECT_EQ(r.counters().malformed_frames, 1U);
+  EXPECT_EQ(r.counters().incomplete_sets, 1U);
+  EXPECT_EQ(r.counters().discarded_frames, 3U);  // the set's data frames after the conflict
+  EXPECT_EQ(r.counters().orphan_frames + r.counters().duplicate_frames, 0U);
+  EXPECT_EQ(r.counters().sequence_restarts + r.counters().sequence_gaps, 0U);
+
+  // The same header content again after the set was delivered is a duplicate; other content
+  // with the delivered set's seq is a restart, and that set is delivered too.
+  CanReassembler d;
+  std::vector<CanFrame> twice = f;
+  twice.push_back(f[0]);
+  RawSample other = sample_for(5, 8, CanWidth::k16);
+  other.device_time_us += 1;  // the header differs
+  const std::vector<CanFrame> again = encode(other, CanWidth::k16);
+  twice.insert(twice.end(), again.begin(), again.end());
+  EXPECT_EQ(feed_all(d, twice).size(), 2U);
+  EXPECT_EQ(d.counters().duplicate_frames, 1U);
+  EXPECT_EQ(d.counters().sequence_restarts, 1U);
+  EXPECT_EQ(d.counters().malformed_frames + d.counters().incomplete_sets, 0U);
+}
+
 TEST(CanReassembler, RejectsFramesThatBreakTheMapping) {
   struct Case {
     const char* what;

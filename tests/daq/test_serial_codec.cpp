@@ -368,6 +368,54 @@ TEST(SerialDecoder, TakesABackwardJumpAsARestartNotAHugeGap) {
   EXPECT_EQ(d.counters().missing_sets, 0U);
 }
 
+TEST(SerialDecoder, DropsAnExactRepeatOfTheLastFrameAndCountsItAsADuplicate) {
+  const Bytes f1 = encode(sample_for(1, 4, SampleWidth::k16), SampleWidth::k16);
+  const Bytes f2 = encode(sample_for(2, 4, SampleWidth::k16), SampleWidth::k16);
+  Bytes stream = {0x00};
+  append(stream, encode(sample_for(0, 4, SampleWidth::k16), SampleWidth::k16));
+  append(stream, f1);
+  append(stream, f1);  // sent twice in a row
+  append(stream, f2);
+  Bytes bad = f2;
+  bad[5] ^= 0x40;  // a damaged copy between two intact ones: rejected, not "the last frame"
+  append(stream, bad);
+  append(stream, f2);
+  append(stream, encode(sample_for(3, 4, SampleWidth::k16), SampleWidth::k16));
+  SerialDecoder d;
+  const std::vector<RawSample> got = decode_all(d, stream);
+  std::vector<std::uint32_t> seqs;
+  for (const RawSample& s : got) seqs.push_back(s.seq);
+  EXPECT_EQ(seqs, (std::vector<std::uint32_t>{0, 1, 2, 3}));
+  EXPECT_EQ(d.counters().duplicate_frames, 2U);
+  EXPECT_EQ(d.counters().frames_ok, 4U);  // delivered frames only
+  EXPECT_EQ(d.counters().crc_errors, 1U);
+  EXPECT_EQ(d.counters().sequence_gaps + d.counters().sequence_restarts, 0U);
+  EXPECT_EQ(d.last_error(), FrameError::kCrc);  // a duplicate is not a rejection
+
+  // After reset() (a reconnect) nothing is "the frame before": the same frame is delivered again.
+  d.reset();
+  Bytes again = {0x00};
+  append(again, encode(sample_for(3, 4, SampleWidth::k16), SampleWidth::k16));
+  EXPECT_EQ(decode_all(d, again).size(), 1U);
+  EXPECT_EQ(d.counters().duplicate_frames, 2U);
+}
+
+TEST(SerialDecoder, ARepeatedSequenceNumberWithOtherContentIsDeliveredAsARestart) {
+  Bytes stream = {0x00};
+  append(stream, encode(sample_for(7, 4, SampleWidth::k16), SampleWidth::k16));
+  append(stream, encode(sample_for(8, 4, SampleWidth::k16), SampleWidth::k16));
+  append(stream, encode(sample_for(8, 4, SampleWidth::k16, /*salt=*/1), SampleWidth::k16));  // seq 8, other readings
+  append(stream, encode(sample_for(9, 4, SampleWidth::k16), SampleWidth::k16));
+  append(stream, encode(sample_for(8, 4, SampleWidth::k16), SampleWidth::k16));  // the first 8 again, later
+  SerialDecoder d;
+  const std::vector<RawSample> got = decode_all(d, stream);
+  ASSERT_EQ(got.size(), 5U);
+  EXPECT_TRUE(same_set(got[2], sample_for(8, 4, SampleWidth::k16, 1)));
+  EXPECT_EQ(d.counters().duplicate_frames, 0U);  // only an identical copy of the frame just before is one
+  EXPECT_EQ(d.counters().sequence_restarts, 2U);
+  EXPECT_EQ(d.counters().sequence_gaps, 0U);
+}
+
 TEST(SerialDecoder, SequenceWrapAt2To32IsNotAGap) {
   Bytes stream = {0x00};
   for (const std::uint32_t seq : {UINT32_MAX - 1, UINT32_MAX, 0U, 1U}) {

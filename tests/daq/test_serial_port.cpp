@@ -19,9 +19,11 @@
 #include <cstdio>
 #include <filesystem>
 #include <memory>
+#include <span>
 #include <string>
 #include <vector>
 
+#include "redlab/daq/serial_codec.hpp"
 #include "redlab/daq/serial_port.hpp"
 
 namespace redlab::daq {
@@ -217,6 +219,55 @@ TEST_F(SerialPortTest, StartDiscardsInputThatQueuedWhileOpen) {
   ASSERT_TRUE(port.start().ok());
   dev.send({9});
   EXPECT_EQ(read_all(port, 1), std::vector<std::uint8_t>{9});
+}
+
+TEST_F(SerialPortTest, AFrameTheBoardSendsTwiceIsDecodedOnceAndCountedAsADuplicate) {
+  FakeDevice dev(link_);
+  SerialPort port({.path = link_.string()});
+  ASSERT_TRUE(port.open().ok()) << port.last_error().message;
+  ASSERT_TRUE(port.start().ok()) << port.last_error().message;
+  dev.close_slave();
+
+  // A board streaming sets 0..9 of 8 channels, 16 bit, that sends set 4 twice (firmware that
+  // retransmits, an adapter that replays a USB packet) and set 7 twice with other readings.
+  const auto wire_of = [](std::uint32_t seq, std::int32_t offset) {
+    RawSample s;
+    s.seq = seq;
+    s.device_time_us = 500ULL * seq;
+    s.channel_count = 8;
+    for (int c = 0; c < 8; ++c) s.counts[static_cast<std::size_t>(c)] = 1000 * c - 3000 + offset;
+    std::array<std::uint8_t, serial::kMaxWireFrameSize> buf{};
+    const serial::EncodeResult r = serial::encode_frame(s, serial::SampleWidth::k16, buf);
+    EXPECT_EQ(r.status, serial::EncodeStatus::kOk);
+    return std::vector<std::uint8_t>(buf.begin(), buf.begin() + static_cast<long>(r.size));
+  };
+  std::vector<std::uint8_t> stream{0x00};
+  for (std::uint32_t seq = 0; seq < 10; ++seq) {
+    const std::vector<std::uint8_t> f = wire_of(seq, static_cast<std::int32_t>(seq));
+    stream.insert(stream.end(), f.begin(), f.end());
+    if (seq == 4) stream.insert(stream.end(), f.begin(), f.end());
+    if (seq == 7) {
+      const std::vector<std::uint8_t> other = wire_of(seq, 99);
+      stream.insert(stream.end(), other.begin(), other.end());
+    }
+  }
+  dev.send(stream);
+
+  serial::SerialDecoder decoder;
+  std::vector<std::uint32_t> seqs;
+  std::array<std::uint8_t, 256> buf{};
+  const auto deadline = Clock::now() + 5s;
+  while (port.counters().bytes_read < stream.size() && Clock::now() < deadline) {
+    const IoResult r = port.read(buf, 100ms);
+    if (r.status != IoStatus::kOk) continue;
+    decoder.feed(std::span<const std::uint8_t>(buf.data(), r.size), 0, [&](const RawSample& s) { seqs.push_back(s.seq); });
+  }
+  ASSERT_EQ(port.counters().bytes_read, stream.size());
+  EXPECT_EQ(seqs, (std::vector<std::uint32_t>{0, 1, 2, 3, 4, 5, 6, 7, 7, 8, 9}));
+  EXPECT_EQ(decoder.counters().duplicate_frames, 1U);
+  EXPECT_EQ(decoder.counters().sequence_restarts, 1U);  // the second 7 differs: a restart, delivered
+  EXPECT_EQ(decoder.counters().sequence_gaps, 0U);
+  EXPECT_EQ(decoder.counters().frames_ok, 11U);
 }
 
 TEST_F(SerialPortTest, ClosingTheMasterReportsDisconnectedAndANewPtyAtTheSamePathIsReopened) {

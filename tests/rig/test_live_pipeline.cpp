@@ -696,6 +696,32 @@ TEST_F(LivePipelineTest, AnOversizeRunIsCountedAsOversizeNotAsMalformed) {
       << link_counters_text(st);
 }
 
+TEST_F(LivePipelineTest, AFrameSentTwiceIsProcessedOnceAndShownAsADuplicate) {
+  FakeBoardPort port(link_);
+  Board board(block_, 22, kTruth_inB);
+  LivePipeline pipe(config(board), source());
+  ASSERT_TRUE(pipe.start().ok()) << pipe.error();
+  auto bytes = board.frames(0, 5, true);
+  const auto five = board.frame(5);
+  bytes.insert(bytes.end(), five.begin(), five.end());
+  bytes.insert(bytes.end(), five.begin(), five.end());  // the same bytes again
+  const auto rest = board.frames(6, 10);
+  bytes.insert(bytes.end(), rest.begin(), rest.end());
+  port.send(bytes.data(), bytes.size());
+  ASSERT_TRUE(wait_for([&] {
+    const LinkStats st = pipe.link_stats();
+    return st.bytes_read == bytes.size() && st.sets_processed == st.frames;
+  }));
+  pipe.stop();
+  const LinkStats st = pipe.link_stats();
+  EXPECT_EQ(st.frames, 10U);
+  EXPECT_EQ(st.sets_processed, 10U);
+  EXPECT_EQ(st.duplicates, 1U);
+  EXPECT_EQ(st.sequence_restarts, 0U);
+  EXPECT_EQ(st.sets_lost(), 0U);
+  EXPECT_NE(link_counters_text(st).find("  restarts 0  duplicates 1  "), std::string::npos) << link_counters_text(st);
+}
+
 TEST(LinkCountersText, PrintsEveryCounterOnceUnderItsDocumentedName) {
   LinkStats s;
   std::uint64_t v = 1;
@@ -703,7 +729,7 @@ TEST(LinkCountersText, PrintsEveryCounterOnceUnderItsDocumentedName) {
   EXPECT_EQ(link_counters_text(s),
             "frames 1  crc errors 2  malformed 3  oversize 4  resyncs 5  gaps 6 (missed 7)  queue overflows 8  "
             "CAN socket drops 9  incomplete 10  disconnects 11  reopens 12 (attempts 13)  restarts 14  "
-            "processed 15  rejected 16  discarded 17  snapshots skipped 18  bytes 19  CAN frames 20");
+            "duplicates 15  processed 16  rejected 17  discarded 18  snapshots skipped 19  bytes 20  CAN frames 21");
   // sets_lost() is the sum of the five ways a set can be lost.
   EXPECT_EQ(s.sets_lost(), s.sets_missed + s.incomplete_sets + s.queue_overflows + s.sets_rejected + s.sets_discarded);
   // The names the documentation defines: rig/docs/live-pipeline.md "Counters".

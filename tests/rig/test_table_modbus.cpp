@@ -2,10 +2,14 @@
 // pty pair → TableServer → TableRegisterFile → TableModel. Plus the register file on its own.
 #include <gtest/gtest.h>
 
+#include <arpa/inet.h>
 #include <fcntl.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
 #include <poll.h>
 #include <pty.h>
 #include <signal.h>
+#include <sys/socket.h>
 #include <sys/prctl.h>
 #include <sys/wait.h>
 #include <termios.h>
@@ -15,9 +19,11 @@
 #include <atomic>
 #include <chrono>
 #include <cstdint>
+#include <optional>
 #include <ostream>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "redlab/rig/table_controller.hpp"
 #include "redlab/rig/table_registers.hpp"
@@ -175,6 +181,131 @@ class ChildServer {
   pid_t pid_{-1};
   std::uint16_t port_{0};
 };
+
+/// A Modbus TCP master written from the specification alone: raw MBAP frames over a loopback
+/// socket, so that a test can send what libmodbus's client never would (an independent master,
+/// a diagnostics request, a frame of the wrong length).
+class RawTcpMaster {
+ public:
+  /// One reply: the MBAP transaction id and unit id, and the PDU (function code and data).
+  struct Reply {
+    std::uint16_t tid{0};
+    std::uint8_t unit{0};
+    std::vector<std::uint8_t> pdu;
+  };
+
+  explicit RawTcpMaster(std::uint16_t port) {
+    fd_ = socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_port = htons(port);
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    if (fd_ >= 0 && connect(fd_, reinterpret_cast<const sockaddr*>(&a), sizeof a) != 0) {
+      close(fd_);
+      fd_ = -1;
+    }
+    const int yes = 1;
+    if (fd_ >= 0) setsockopt(fd_, IPPROTO_TCP, TCP_NODELAY, &yes, sizeof yes);
+  }
+  ~RawTcpMaster() {
+    if (fd_ >= 0) close(fd_);
+  }
+  RawTcpMaster(const RawTcpMaster&) = delete;
+  RawTcpMaster& operator=(const RawTcpMaster&) = delete;
+  bool ok() const { return fd_ >= 0; }
+
+  /// The MBAP header (transaction `tid`, protocol 0, length 1 + pdu.size() unless `length` says
+  /// otherwise, `unit`) followed by `pdu`, as one byte string.
+  static std::vector<std::uint8_t> frame(std::uint16_t tid, const std::vector<std::uint8_t>& pdu,
+                                         std::optional<std::uint16_t> length = std::nullopt,
+                                         std::uint8_t unit = 1) {
+    const std::uint16_t len = length.value_or(static_cast<std::uint16_t>(pdu.size() + 1));
+    std::vector<std::uint8_t> f{static_cast<std::uint8_t>(tid >> 8U), static_cast<std::uint8_t>(tid & 0xFFU), 0, 0,
+                                static_cast<std::uint8_t>(len >> 8U), static_cast<std::uint8_t>(len & 0xFFU), unit};
+    f.insert(f.end(), pdu.begin(), pdu.end());
+    return f;
+  }
+  /// Writes `bytes` in one send (one TCP segment on loopback).
+  bool send_bytes(const std::vector<std::uint8_t>& bytes) const {
+    return send(fd_, bytes.data(), bytes.size(), MSG_NOSIGNAL) == static_cast<ssize_t>(bytes.size());
+  }
+  bool send_request(std::uint16_t tid, const std::vector<std::uint8_t>& pdu) const { return send_bytes(frame(tid, pdu)); }
+
+  /// The next reply, framed by its MBAP length; nullopt if none completes within `timeout` or the
+  /// server closed the connection.
+  std::optional<Reply> reply(std::chrono::milliseconds timeout = 2s) {
+    std::vector<std::uint8_t> header;
+    if (!read_exactly(7, header, timeout)) return std::nullopt;
+    const std::size_t length = (std::size_t{header[4]} << 8U) | header[5];
+    if (length < 2) return std::nullopt;
+    Reply r;
+    r.tid = static_cast<std::uint16_t>((header[0] << 8U) | header[1]);
+    r.unit = header[6];
+    if (!read_exactly(length - 1, r.pdu, timeout)) return std::nullopt;
+    return r;
+  }
+  /// True once the server has closed the connection (end of stream) within `timeout`, with
+  /// nothing sent before the close.
+  bool closed_by_server(std::chrono::milliseconds timeout = 3s) const {
+    pollfd p{fd_, POLLIN, 0};
+    if (poll(&p, 1, static_cast<int>(timeout.count())) != 1) return false;
+    std::uint8_t b = 0;
+    return recv(fd_, &b, 1, 0) == 0;
+  }
+
+ private:
+  bool read_exactly(std::size_t n, std::vector<std::uint8_t>& out, std::chrono::milliseconds timeout) {
+    const auto deadline = Clock::now() + timeout;
+    out.resize(n);
+    std::size_t have = 0;
+    while (have < n) {
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
+      pollfd p{fd_, POLLIN, 0};
+      if (left <= 0ms || poll(&p, 1, static_cast<int>(left.count())) != 1) return false;
+      const ssize_t got = recv(fd_, out.data() + have, n - have, 0);
+      if (got <= 0) return false;  // closed or reset
+      have += static_cast<std::size_t>(got);
+    }
+    return true;
+  }
+  int fd_{-1};
+};
+
+/// The PDU of read input registers 0x0000 x1 (MAP_VERSION), and of its reply.
+const std::vector<std::uint8_t> kReadMapVersion{0x04, 0x00, 0x00, 0x00, 0x01};
+const std::vector<std::uint8_t> kMapVersionReply{0x04, 0x02, 0x00, reg::kMapVersion};
+
+/// Exception reply PDU for `function`: function | 0x80, then the code.
+std::vector<std::uint8_t> exception_pdu(std::uint8_t function, std::uint8_t code) {
+  return {static_cast<std::uint8_t>(function | 0x80U), code};
+}
+
+/// `a`, then `b` appended.
+std::vector<std::uint8_t> cat(std::vector<std::uint8_t> a, const std::vector<std::uint8_t>& b) {
+  a.insert(a.end(), b.begin(), b.end());
+  return a;
+}
+
+/// The next request on the same connection is answered: the connection survived what came before.
+void expect_next_request_answered(RawTcpMaster& m, std::uint16_t tid) {
+  ASSERT_TRUE(m.send_request(tid, kReadMapVersion));
+  const std::optional<RawTcpMaster::Reply> r = m.reply();
+  ASSERT_TRUE(r.has_value()) << "no reply to the request after it (tid " << tid << "): the connection was dropped";
+  EXPECT_EQ(r->tid, tid);
+  EXPECT_EQ(r->pdu, kMapVersionReply);
+}
+
+/// Sends `bytes`, expects one reply with transaction `tid` and `pdu`, then a normal request answered.
+void expect_answer_then_next(RawTcpMaster& m, const std::vector<std::uint8_t>& bytes, std::uint16_t tid,
+                             const std::vector<std::uint8_t>& pdu) {
+  ASSERT_TRUE(m.send_bytes(bytes));
+  const std::optional<RawTcpMaster::Reply> r = m.reply();
+  ASSERT_TRUE(r.has_value()) << "no reply to tid " << tid;
+  EXPECT_EQ(r->tid, tid);
+  EXPECT_EQ(r->unit, 1);
+  EXPECT_EQ(r->pdu, pdu);
+  expect_next_request_answered(m, static_cast<std::uint16_t>(tid + 1));
+}
 
 // ---------------------------------------------------------------- register file (no transport)
 
@@ -479,6 +610,158 @@ TEST(TableOverModbusTcp, KilledServerGivesAClearErrorInTimeThenReconnectsAfterRe
   EXPECT_GE(table.link().counters().reconnects, 1U);
   EXPECT_LE(table.link().counters().reconnect_attempts, 10U);
   EXPECT_TRUE(table.move_and_wait({1.0 * kDegToRad, 0.0}, 3s).ok());
+}
+
+// ---------------------------------------------------------------- Modbus TCP framing (raw frames)
+// Requests are framed by the MBAP length field, never by the function code: whatever a request
+// holds, the server reads exactly its MBAP length, answers as the register map page says, and the
+// connection stays in step for the next request.
+
+TEST(TableModbusTcpFraming, DiagnosticsWithDataGetIllegalFunctionAndTheConnectionGoesOn) {
+  TableServer server(tcp_server_config());
+  server.start();
+  RawTcpMaster m(server.tcp_port());
+  ASSERT_TRUE(m.ok());
+  // 0x08 sub-function 0x0000 (return query data) with two data bytes.
+  expect_answer_then_next(m, RawTcpMaster::frame(0x0101, {0x08, 0x00, 0x00, 0x12, 0x34}), 0x0101,
+                          exception_pdu(0x08, reg::exception::kIllegalFunction));
+}
+
+TEST(TableModbusTcpFraming, ReadDeviceIdentificationGetsIllegalFunctionAndTheConnectionGoesOn) {
+  TableServer server(tcp_server_config());
+  server.start();
+  RawTcpMaster m(server.tcp_port());
+  ASSERT_TRUE(m.ok());
+  // 0x2B / MEI 0x0E, read device id code 1 (basic), object 0.
+  expect_answer_then_next(m, RawTcpMaster::frame(0x0202, {0x2B, 0x0E, 0x01, 0x00}), 0x0202,
+                          exception_pdu(0x2B, reg::exception::kIllegalFunction));
+}
+
+TEST(TableModbusTcpFraming, TrailingBytesInsideTheMbapLengthGetIllegalDataValue) {
+  TableServer server(tcp_server_config());
+  server.start();
+  RawTcpMaster m(server.tcp_port());
+  ASSERT_TRUE(m.ok());
+  // A valid read with three more bytes that its MBAP length counts: not a read request's format.
+  expect_answer_then_next(m, RawTcpMaster::frame(0x0303, cat(kReadMapVersion, {0xDE, 0xAD, 0xBE})), 0x0303,
+                          exception_pdu(0x04, reg::exception::kIllegalDataValue));
+  // The same for a write of one register (0x06), which must not be applied.
+  expect_answer_then_next(m, RawTcpMaster::frame(0x0310, {0x06, 0x00, 0x05, 0x00, 0x01, 0x00}), 0x0310,
+                          exception_pdu(0x06, reg::exception::kIllegalDataValue));
+  // And bytes missing: a read whose quantity is cut off.
+  expect_answer_then_next(m, RawTcpMaster::frame(0x0320, {0x04, 0x00, 0x00, 0x00}), 0x0320,
+                          exception_pdu(0x04, reg::exception::kIllegalDataValue));
+  EXPECT_FALSE(server.status().moving);
+}
+
+TEST(TableModbusTcpFraming, WriteMultipleWhoseByteCountDisagreesWithTheDataGetsIllegalDataValue) {
+  TableServer server(tcp_server_config());
+  server.start();
+  RawTcpMaster m(server.tcp_port());
+  ASSERT_TRUE(m.ok());
+  // SPEED and COMMAND (2 registers): byte count 4, but only 2 data bytes present.
+  expect_answer_then_next(m, RawTcpMaster::frame(0x0404, {0x10, 0x00, 0x04, 0x00, 0x02, 0x04, 0x00, 0x64}), 0x0404,
+                          exception_pdu(0x10, reg::exception::kIllegalDataValue));
+  // Byte count 2, but 4 data bytes present (a MOVE command among them: it must not run).
+  expect_answer_then_next(m,
+                          RawTcpMaster::frame(0x0410, {0x10, 0x00, 0x04, 0x00, 0x02, 0x02, 0x00, 0x64, 0x00, 0x01}),
+                          0x0410, exception_pdu(0x10, reg::exception::kIllegalDataValue));
+  EXPECT_FALSE(server.status().moving);
+  // The correct request is applied (the first request on this connection that is).
+  expect_answer_then_next(m,
+                          RawTcpMaster::frame(0x0420, {0x10, 0x00, 0x04, 0x00, 0x02, 0x04, 0x00, 0x64, 0x00, 0x00}),
+                          0x0420, {0x10, 0x00, 0x04, 0x00, 0x02});
+}
+
+TEST(TableModbusTcpFraming, AFullWriteOf124RegistersGetsIllegalDataValue) {
+  TableServer server(tcp_server_config());
+  server.start();
+  RawTcpMaster m(server.tcp_port());
+  ASSERT_TRUE(m.ok());
+  // 124 registers (one above Modbus's 123): 6 + 248 = 254 PDU bytes, MBAP length 255, an ADU of
+  // 261 bytes, one more than Modbus TCP allows. Still framed by its length and refused.
+  std::vector<std::uint8_t> pdu{0x10, 0x00, 0x00, 0x00, 124, 248};
+  pdu.resize(pdu.size() + 248, 0x00);
+  expect_answer_then_next(m, RawTcpMaster::frame(0x0505, pdu), 0x0505,
+                          exception_pdu(0x10, reg::exception::kIllegalDataValue));
+  // Longer still (a 600-byte frame), and an unsupported function that long: read to their end.
+  std::vector<std::uint8_t> big{0x03, 0x00, 0x00, 0x00, 0x01};
+  big.resize(600, 0xA5);
+  expect_answer_then_next(m, RawTcpMaster::frame(0x0510, big), 0x0510,
+                          exception_pdu(0x03, reg::exception::kIllegalDataValue));
+  big[0] = 0x17;  // read/write multiple registers: not served
+  expect_answer_then_next(m, RawTcpMaster::frame(0x0520, big), 0x0520,
+                          exception_pdu(0x17, reg::exception::kIllegalFunction));
+  EXPECT_FALSE(server.status().moving);
+}
+
+TEST(TableModbusTcpFraming, RequestsArriveSplitOrBackToBackAndAreAnsweredInOrder) {
+  TableServerConfig c = tcp_server_config();
+  c.byte_timeout = 2000ms;  // the pause between the two halves below is far shorter, even on a loaded machine
+  TableServer server(c);
+  server.start();
+  RawTcpMaster m(server.tcp_port());
+  ASSERT_TRUE(m.ok());
+  // Three requests in one segment: a bad one between two good ones.
+  ASSERT_TRUE(m.send_bytes(cat(cat(RawTcpMaster::frame(0x0601, kReadMapVersion),
+                                   RawTcpMaster::frame(0x0602, {0x08, 0x00, 0x00, 0xAA, 0x55})),
+                               RawTcpMaster::frame(0x0603, kReadMapVersion))));
+  const std::vector<std::vector<std::uint8_t>> expected{kMapVersionReply, exception_pdu(0x08, 1), kMapVersionReply};
+  for (std::uint16_t i = 0; i < 3; ++i) {
+    const std::optional<RawTcpMaster::Reply> r = m.reply();
+    ASSERT_TRUE(r.has_value()) << "reply " << i;
+    EXPECT_EQ(r->tid, 0x0601 + i);
+    EXPECT_EQ(r->pdu, expected[i]);
+  }
+  // One request cut in the middle of its MBAP header, sent as two writes.
+  const std::vector<std::uint8_t> f = RawTcpMaster::frame(0x0604, kReadMapVersion);
+  ASSERT_TRUE(m.send_bytes({f.begin(), f.begin() + 4}));
+  std::this_thread::sleep_for(20ms);
+  ASSERT_TRUE(m.send_bytes({f.begin() + 4, f.end()}));
+  const std::optional<RawTcpMaster::Reply> r = m.reply();
+  ASSERT_TRUE(r.has_value());
+  EXPECT_EQ(r->tid, 0x0604);
+  EXPECT_EQ(r->pdu, kMapVersionReply);
+}
+
+TEST(TableModbusTcpFraming, AnMbapHeaderThatCannotBeFramedClosesTheConnection) {
+  TableServer server(tcp_server_config());
+  server.start();
+  // Length 1 holds a unit id but no function code: nothing can be answered.
+  RawTcpMaster a(server.tcp_port());
+  ASSERT_TRUE(a.ok());
+  ASSERT_TRUE(a.send_bytes(RawTcpMaster::frame(0x0701, {}, 1)));
+  EXPECT_TRUE(a.closed_by_server());
+  // Length 0, with a read behind it.
+  RawTcpMaster b(server.tcp_port());
+  ASSERT_TRUE(b.ok());
+  ASSERT_TRUE(b.send_bytes(RawTcpMaster::frame(0x0702, kReadMapVersion, 0)));
+  EXPECT_TRUE(b.closed_by_server());
+  // A protocol id other than 0 is not Modbus.
+  RawTcpMaster c(server.tcp_port());
+  ASSERT_TRUE(c.ok());
+  std::vector<std::uint8_t> f = RawTcpMaster::frame(0x0703, kReadMapVersion);
+  f[3] = 0x01;
+  ASSERT_TRUE(c.send_bytes(f));
+  EXPECT_TRUE(c.closed_by_server());
+  // Other connections are not affected.
+  RawTcpMaster d(server.tcp_port());
+  ASSERT_TRUE(d.ok());
+  expect_next_request_answered(d, 0x0704);
+}
+
+TEST(TableModbusTcpFraming, ARequestLeftUnfinishedClosesTheConnectionAfterTheByteTimeout) {
+  TableServerConfig c = tcp_server_config();
+  c.byte_timeout = 100ms;
+  TableServer server(c);
+  server.start();
+  RawTcpMaster m(server.tcp_port());
+  ASSERT_TRUE(m.ok());
+  const std::vector<std::uint8_t> f = RawTcpMaster::frame(0x0801, kReadMapVersion);
+  ASSERT_TRUE(m.send_bytes({f.begin(), f.end() - 2}));  // the quantity's two bytes never come
+  const auto t0 = Clock::now();
+  EXPECT_TRUE(m.closed_by_server(5s));
+  EXPECT_GE(ms_since(t0), 90.0);  // not before the byte timeout (a tick of slack for clock reads)
 }
 
 // ---------------------------------------------------------------- over Modbus RTU

@@ -115,6 +115,7 @@ SourceCounters SerialSampleSource::counters() const noexcept {
   c.sequence_gaps = d.sequence_gaps + bridge_.gaps;
   c.sets_missed = d.missing_sets + bridge_.missed;
   c.sequence_restarts = d.sequence_restarts + bridge_.restarts;
+  c.duplicates = d.duplicate_frames;
   c.disconnects = p.disconnects;
   c.reopen_attempts = p.reopen_attempts;
   c.reopens = p.reconnects;
@@ -222,6 +223,7 @@ SourceCounters CanSampleSource::counters() const noexcept {
   c.sequence_gaps = r.sequence_gaps + bridge_.gaps;
   c.sets_missed = r.missing_sets + bridge_.missed;
   c.sequence_restarts = r.sequence_restarts + bridge_.restarts;
+  c.duplicates = r.duplicate_frames;
   c.can_socket_drops = s.queue_drops;
   c.disconnects = s.disconnects;
   c.reopen_attempts = s.reopen_attempts;

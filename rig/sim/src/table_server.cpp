@@ -13,8 +13,10 @@
 #include <array>
 #include <atomic>
 #include <cerrno>
+#include <cstddef>
 #include <cstring>
 #include <mutex>
+#include <span>
 #include <sstream>
 #include <thread>
 #include <vector>
@@ -54,6 +56,33 @@ constexpr std::uint8_t kTcpDirectUnit = 0xFF;
 /// Delay between attempts to reopen a serial device that went away (ms).
 constexpr std::chrono::milliseconds kRtuReopenDelay{500};
 
+/// MBAP header: transaction id, protocol id, length, unit id (bytes).
+constexpr std::size_t kMbapSize = 7;
+/// Largest MBAP length buffered whole: the unit id and the largest PDU Modbus allows (253 bytes),
+/// so that header and PDU fill MODBUS_TCP_MAX_ADU_LENGTH (260). A longer request is read to its
+/// end and dropped, and only its header and function code are kept to answer it.
+constexpr std::size_t kMaxBufferedMbapLength = MODBUS_TCP_MAX_ADU_LENGTH - kMbapSize + 1;
+
+/// One TCP connection and the request being received on it, framed by the MBAP length field
+/// (rig/docs/tilt-table-modbus.md "Framing").
+struct TcpClient {
+  int fd{-1};
+  std::array<std::uint8_t, MODBUS_TCP_MAX_ADU_LENGTH> adu{};  ///< MBAP header and PDU received so far
+  std::size_t have{0};                  ///< bytes of adu filled
+  std::size_t discard{0};               ///< bytes of an over-long request still to read and drop
+  Clock::time_point last_byte{};        ///< arrival of the latest byte of an unfinished request
+
+  [[nodiscard]] std::size_t mbap_length() const { return be16(adu.data() + 4); }
+  [[nodiscard]] bool oversize() const { return have >= kMbapSize && mbap_length() > kMaxBufferedMbapLength; }
+  /// Bytes of adu the request being received fills: the header, then the whole request (or, for
+  /// an over-long one, its header and function code).
+  [[nodiscard]] std::size_t wanted() const {
+    if (have < kMbapSize) return kMbapSize;
+    return oversize() ? kMbapSize + 1 : kMbapSize - 1 + mbap_length();
+  }
+  [[nodiscard]] bool in_request() const { return have > 0 || discard > 0; }
+};
+
 }  // namespace
 
 struct TableServer::Impl {
@@ -66,8 +95,8 @@ struct TableServer::Impl {
 
   int listen_fd{-1};
   std::uint16_t bound_port{0};
-  std::vector<int> clients;
-  modbus_t* tcp_ctx{nullptr};  // TCP backend used with each client's socket in turn
+  std::vector<TcpClient> clients;
+  modbus_t* tcp_ctx{nullptr};  // TCP backend that builds and sends replies, on each client's socket in turn
   modbus_t* rtu_ctx{nullptr};
   Clock::time_point rtu_reopen_at{};
   modbus_mapping_t* mapping{nullptr};
@@ -82,9 +111,11 @@ struct TableServer::Impl {
   void close_all() noexcept;
   void loop();
   void accept_client();
-  void serve_client(std::size_t index);
+  void serve_client(TcpClient& client);
+  bool consume(TcpClient& client, std::span<const std::uint8_t> bytes);
+  void answer(TcpClient& client);
   void serve_rtu();
-  void handle(modbus_t* ctx, const std::uint8_t* req, int length, bool tcp);
+  void handle(modbus_t* ctx, const std::uint8_t* req, int length, bool tcp, bool oversize = false);
   void refresh_mapping();
 };
 
@@ -126,11 +157,11 @@ void TableServer::Impl::open_tcp() {
                    ? ntohs(reinterpret_cast<const sockaddr_in6*>(&bound)->sin6_port)
                    : ntohs(reinterpret_cast<const sockaddr_in*>(&bound)->sin_port);
   listen_fd = fd;
-  tcp_ctx = modbus_new_tcp("127.0.0.1", bound_port);  // never connects: only the TCP framing
+  // Never connects and never receives (requests are framed by serve_client): it builds the
+  // replies, MBAP header included, and sends them on the client socket set before each one.
+  tcp_ctx = modbus_new_tcp("127.0.0.1", bound_port);
   if (tcp_ctx == nullptr) fail("cannot create the Modbus TCP context", errno, "Out of memory?");
   modbus_set_error_recovery(tcp_ctx, MODBUS_ERROR_RECOVERY_NONE);
-  set_timeout(&modbus_set_byte_timeout, tcp_ctx, config.byte_timeout);
-  set_timeout(&modbus_set_indication_timeout, tcp_ctx, config.tick);
 }
 
 bool TableServer::Impl::open_rtu(bool throw_on_failure) {
@@ -171,7 +202,7 @@ void TableServer::Impl::close_rtu() noexcept {
 }
 
 void TableServer::Impl::close_all() noexcept {
-  for (const int fd : clients) ::close(fd);
+  for (const TcpClient& c : clients) ::close(c.fd);
   clients.clear();
   if (tcp_ctx != nullptr) {
     modbus_set_socket(tcp_ctx, -1);  // the client sockets are ours, already closed
@@ -194,7 +225,10 @@ void TableServer::Impl::refresh_mapping() {
   (void)regs.read_input(0, {mapping->tab_input_registers, reg::input::kCount});
 }
 
-void TableServer::Impl::handle(modbus_t* ctx, const std::uint8_t* req, int length, bool tcp) {
+/// Answers one complete request. `length` is what the framing delivered: for TCP the MBAP header
+/// and PDU, for RTU (libmodbus's framing) the address, PDU and CRC. `oversize`: a TCP request
+/// longer than Modbus allows, of which only the header and function code were kept.
+void TableServer::Impl::handle(modbus_t* ctx, const std::uint8_t* req, int length, bool tcp, bool oversize) {
   const int offset = modbus_get_header_length(ctx);
   if (length < offset + 1) return;
   const std::uint8_t unit = req[offset - 1];
@@ -207,43 +241,52 @@ void TableServer::Impl::handle(modbus_t* ctx, const std::uint8_t* req, int lengt
     if (tcp) modbus_reply_exception(ctx, req, reg::exception::kGatewayTargetFailed);
     return;
   }
-  const std::uint16_t address = be16(req + offset + 1);
-  const std::uint16_t quantity = be16(req + offset + 3);
+  // Function code and data (bytes). Every function served has a fixed format, so a PDU of any
+  // other length (trailing bytes, bytes missing) is the "implied length is incorrect" of
+  // exception 0x03 in the Modbus specification.
+  const auto pdu_length = static_cast<std::size_t>(std::max(length - offset - (tcp ? 0 : 2), 0));  // RTU: no CRC
+  const auto field = [&](int at) { return be16(req + offset + at); };
 
   std::lock_guard lock(mutex);
   std::uint8_t ex = 0;
   switch (function) {
     case MODBUS_FC_READ_HOLDING_REGISTERS:
     case MODBUS_FC_READ_INPUT_REGISTERS: {
-      if (quantity < 1 || quantity > MODBUS_MAX_READ_REGISTERS) {
+      const std::uint16_t quantity = pdu_length == 5 ? field(3) : 0;
+      if (oversize || quantity < 1 || quantity > MODBUS_MAX_READ_REGISTERS) {
         ex = reg::exception::kIllegalDataValue;
         break;
       }
       std::array<std::uint16_t, MODBUS_MAX_READ_REGISTERS> scratch{};
       const std::span<std::uint16_t> out{scratch.data(), quantity};
-      ex = function == MODBUS_FC_READ_HOLDING_REGISTERS ? regs.read_holding(address, out)
-                                                        : regs.read_input(address, out);
+      ex = function == MODBUS_FC_READ_HOLDING_REGISTERS ? regs.read_holding(field(1), out)
+                                                        : regs.read_input(field(1), out);
       break;
     }
     case MODBUS_FC_WRITE_SINGLE_REGISTER: {
-      const std::uint16_t value[1] = {quantity};  // FC 0x06 carries the value where others carry a count
-      ex = regs.write(address, value);
+      if (oversize || pdu_length != 5) {
+        ex = reg::exception::kIllegalDataValue;
+        break;
+      }
+      const std::uint16_t value[1] = {field(3)};  // FC 0x06 carries the value where others carry a count
+      ex = regs.write(field(1), value);
       break;
     }
     case MODBUS_FC_WRITE_MULTIPLE_REGISTERS: {
-      const int byte_count = length > offset + 5 ? req[offset + 5] : -1;
-      if (quantity < 1 || quantity > MODBUS_MAX_WRITE_REGISTERS || byte_count != 2 * quantity ||
-          length < offset + 6 + byte_count) {
+      const std::uint16_t quantity = pdu_length >= 6 ? field(3) : 0;
+      const std::size_t byte_count = pdu_length >= 6 ? req[offset + 5] : 0;
+      if (oversize || quantity < 1 || quantity > MODBUS_MAX_WRITE_REGISTERS || byte_count != 2U * quantity ||
+          pdu_length != 6 + byte_count) {
         ex = reg::exception::kIllegalDataValue;
         break;
       }
       std::array<std::uint16_t, MODBUS_MAX_WRITE_REGISTERS> values{};
       for (std::size_t i = 0; i < quantity; ++i) values[i] = be16(req + offset + 6 + 2 * i);
-      ex = regs.write(address, {values.data(), quantity});
+      ex = regs.write(field(1), {values.data(), quantity});
       break;
     }
     default:
-      ex = reg::exception::kIllegalFunction;
+      ex = reg::exception::kIllegalFunction;  // whatever data follows the function code
       break;
   }
   if (ex != 0) {
@@ -270,21 +313,64 @@ void TableServer::Impl::accept_client() {
   const auto ms = config.byte_timeout.count();
   timeval tv{static_cast<time_t>(ms / 1000), static_cast<suseconds_t>((ms % 1000) * 1000)};
   ::setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
-  clients.push_back(fd);
+  TcpClient c;
+  c.fd = fd;
+  clients.push_back(c);
 }
 
-void TableServer::Impl::serve_client(std::size_t index) {
-  std::uint8_t req[MODBUS_TCP_MAX_ADU_LENGTH];
-  modbus_set_socket(tcp_ctx, clients[index]);
-  const int rc = modbus_receive(tcp_ctx, req);
-  if (rc > 0) {
-    handle(tcp_ctx, req, rc, true);
-  } else if (rc < 0) {
-    // End of stream, reset, or a malformed/slow request: a TCP stream cannot be resynchronised.
-    ::close(clients[index]);
-    clients[index] = -1;
+void TableServer::Impl::serve_client(TcpClient& client) {
+  // One read per wake-up, without waiting: a client that sends slowly (or stops half-way)
+  // never holds up the loop, the model or the other clients.
+  std::uint8_t chunk[MODBUS_TCP_MAX_ADU_LENGTH];
+  const ssize_t n = ::recv(client.fd, chunk, sizeof chunk, MSG_DONTWAIT);
+  if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR)) return;
+  if (n <= 0 || !consume(client, {chunk, static_cast<std::size_t>(n)})) {
+    // End of stream, reset, or a header that cannot be framed: a TCP stream cannot be
+    // resynchronised, so the connection ends.
+    ::close(client.fd);
+    client.fd = -1;
+    return;
   }
+  client.last_byte = Clock::now();
+}
+
+/// Frames `bytes` by the MBAP length: the 7-byte header, then exactly length − 1 more bytes.
+/// Answers each request they complete, in order. False when a header cannot be framed (protocol
+/// id not 0, or a length without a function code).
+bool TableServer::Impl::consume(TcpClient& client, std::span<const std::uint8_t> bytes) {
+  while (!bytes.empty()) {
+    if (client.discard > 0) {
+      const std::size_t k = std::min(client.discard, bytes.size());
+      client.discard -= k;
+      bytes = bytes.subspan(k);
+      if (client.discard == 0) answer(client);
+      continue;
+    }
+    const std::size_t want = client.wanted();
+    const std::size_t k = std::min(want - client.have, bytes.size());
+    std::copy_n(bytes.begin(), k, client.adu.begin() + static_cast<std::ptrdiff_t>(client.have));
+    client.have += k;
+    bytes = bytes.subspan(k);
+    if (client.have < want) continue;  // bytes is empty: the rest comes later
+    if (client.have == kMbapSize) {
+      if (be16(client.adu.data() + 2) != 0 || client.mbap_length() < 2) return false;
+      continue;  // the header is sound: now the PDU
+    }
+    if (client.oversize()) {
+      client.discard = client.mbap_length() - 2;  // everything after the function code
+      continue;
+    }
+    answer(client);
+  }
+  return true;
+}
+
+/// Answers the request in client.adu and makes room for the next one.
+void TableServer::Impl::answer(TcpClient& client) {
+  modbus_set_socket(tcp_ctx, client.fd);
+  handle(tcp_ctx, client.adu.data(), static_cast<int>(client.have), true, client.oversize());
   modbus_set_socket(tcp_ctx, -1);
+  client.have = 0;
 }
 
 void TableServer::Impl::serve_rtu() {
@@ -316,7 +402,7 @@ void TableServer::Impl::loop() {
     const bool can_accept = listen_fd >= 0 && clients.size() < static_cast<std::size_t>(kMaxTcpClients);
     fds.push_back({can_accept ? listen_fd : -1, POLLIN, 0});
     fds.push_back({rtu_ctx != nullptr ? modbus_get_socket(rtu_ctx) : -1, POLLIN, 0});
-    for (const int fd : clients) fds.push_back({fd, POLLIN, 0});
+    for (const TcpClient& c : clients) fds.push_back({c.fd, POLLIN, 0});
 
     const auto now = Clock::now();
     const auto wait = std::chrono::ceil<std::chrono::milliseconds>(std::max(next_tick - now, Clock::duration{0}));
@@ -331,9 +417,15 @@ void TableServer::Impl::loop() {
       next_tick = std::max(next_tick + config.tick, t);
     }
     for (std::size_t i = 0; i < clients.size(); ++i) {
-      if ((fds[3 + i].revents & (POLLIN | POLLHUP | POLLERR)) != 0) serve_client(i);
+      TcpClient& c = clients[i];
+      if ((fds[3 + i].revents & (POLLIN | POLLHUP | POLLERR)) != 0) serve_client(c);
+      if (c.fd >= 0 && c.in_request() && Clock::now() - c.last_byte > config.byte_timeout) {
+        ::close(c.fd);  // a request left unfinished: the stream cannot be resynchronised
+        c.fd = -1;
+      }
     }
-    clients.erase(std::remove(clients.begin(), clients.end(), -1), clients.end());
+    clients.erase(std::remove_if(clients.begin(), clients.end(), [](const TcpClient& c) { return c.fd < 0; }),
+                  clients.end());
     if ((fds[2].revents & (POLLIN | POLLHUP | POLLERR)) != 0 && rtu_ctx != nullptr) serve_rtu();
     if ((fds[1].revents & POLLIN) != 0) accept_client();
   }

@@ -5,7 +5,8 @@
 /// encode_frame() is what the board (and the simulated board) sends; SerialDecoder is the host
 /// side. The decoder takes whatever byte chunks a transport read, in any split, trusts no field
 /// until the frame's structure and CRC check out, drops a bad frame and resynchronises at the
-/// next 0x00, and counts every outcome. One decoder serves one byte stream from one thread; it
+/// next 0x00, drops an exact repeat of the frame it accepted just before (as the CAN mapping
+/// ignores a duplicate), and counts every outcome. One decoder serves one byte stream from one thread; it
 /// allocates nothing after construction and never throws.
 
 #include <cstddef>
@@ -111,6 +112,8 @@ struct DecoderCounters {
   std::uint64_t sequence_gaps{0};      ///< accepted frames whose seq was ahead of the expected one
   std::uint64_t missing_sets{0};       ///< sequence numbers skipped over by those gaps
   std::uint64_t sequence_restarts{0};  ///< accepted frames whose seq went backwards (board reset)
+  std::uint64_t duplicate_frames{0};   ///< exact repeats of the frame accepted just before: dropped,
+                                       ///< not delivered (CAN's rule for a repeated frame)
 };
 
 /// How far a buffer-filling feed() got.
@@ -133,8 +136,8 @@ class SerialDecoder {
   /// tail again to go on.
   FeedResult feed(std::span<const std::uint8_t> bytes, std::int64_t host_time_ns, std::span<RawSample> out);
 
-  /// Forgets any partial frame and the expected sequence number and hunts for a 0x00 again
-  /// (for a reconnect). Counters are kept.
+  /// Forgets any partial frame, the expected sequence number and the last accepted frame, and
+  /// hunts for a 0x00 again (for a reconnect). Counters are kept.
   void reset();
   void reset_counters() { counters_ = {}; }
 
@@ -157,6 +160,8 @@ class SerialDecoder {
   std::size_t pending_size_{0};
   std::uint8_t pending_[kMaxEncodedFrameSize]{};  // partial encoded frame carried between calls
   std::uint8_t frame_[kMaxFrameSize]{};           // decoded frame
+  std::uint8_t last_frame_[kMaxFrameSize]{};      // the last accepted decoded frame, to spot a repeat
+  std::size_t last_frame_size_{0};                // 0: none since construction or reset()
   bool have_seq_{false};
   std::uint32_t expected_seq_{0};
   FrameError last_error_{FrameError::kNone};

@@ -89,6 +89,8 @@ struct LinkStats {
   std::uint64_t reopens{0};            ///< successful reopens after those losses
   std::uint64_t reopen_attempts{0};    ///< reopen tries after those losses (failed or not)
   std::uint64_t sequence_restarts{0};  ///< sets whose seq went backwards (board reset)
+  std::uint64_t duplicates{0};         ///< exact repeats dropped, not a loss (serial: a frame equal to
+                                       ///< the one before; CAN: a repeated frame of a set)
   std::uint64_t sets_processed{0};     ///< sets that went through the estimator bank
   std::uint64_t sets_rejected{0};      ///< sets whose channel count is not the block's
   std::uint64_t sets_discarded{0};     ///< sets taken off the ring unprocessed because processing
@@ -133,6 +135,7 @@ inline constexpr std::array kLinkCounterFields{
     LinkCounterField{&LinkStats::reopens, "reopens", CountedBy::kSource},
     LinkCounterField{&LinkStats::reopen_attempts, "attempts", CountedBy::kSource, true},
     LinkCounterField{&LinkStats::sequence_restarts, "restarts", CountedBy::kSource},
+    LinkCounterField{&LinkStats::duplicates, "duplicates", CountedBy::kSource},
     LinkCounterField{&LinkStats::sets_processed, "processed", CountedBy::kProcessing},
     LinkCounterField{&LinkStats::sets_rejected, "rejected", CountedBy::kProcessing},
     LinkCounterField{&LinkStats::sets_discarded, "discarded", CountedBy::kProcessing},

@@ -6,11 +6,20 @@
 /// Security: Modbus has no authentication, so TCP binds to 127.0.0.1 unless another address is
 /// configured explicitly.
 ///
+/// Framing: a TCP request is framed by its MBAP length field, never by its function code: the
+/// server reads the 7-byte MBAP header, then exactly length − 1 more bytes, without blocking, and
+/// answers each request in full (a PDU of the wrong length for its function gets exception 0x03,
+/// an unsupported function 0x01, whatever data they carry), so the connection stays in step for
+/// the next request. A header that cannot be framed (protocol id not 0, length 0 or 1), or a
+/// request left unfinished for longer than `byte_timeout`, closes that connection. RTU requests
+/// are framed by libmodbus (modbus_receive), as the line carries no length. The rules are
+/// rig/docs/tilt-table-modbus.md "Framing".
+///
 /// Threading: start() spawns one thread that owns the libmodbus contexts, steps the model every
-/// `tick` and answers requests (modbus_receive → TableRegisterFile → modbus_reply). stop() asks it
-/// to finish and joins; it returns within one tick plus one byte timeout, however many clients
-/// are connected or half-way through a request. with_model() runs a function on the model under
-/// the server's lock (fault injection, the simulator reading the true state).
+/// `tick` and answers requests (framing → TableRegisterFile → modbus_reply / modbus_reply_exception).
+/// stop() asks it to finish and joins; it returns within one tick plus one byte timeout, however
+/// many clients are connected or half-way through a request. with_model() runs a function on the
+/// model under the server's lock (fault injection, the simulator reading the true state).
 ///
 /// Up to kMaxTcpClients TCP connections are served at once; further ones wait in the listen queue.
 
@@ -44,7 +53,7 @@ struct TableServerConfig {
   std::optional<TableServerRtu> rtu;  ///< also (or only) serve on a serial line
   int unit_id{1};                     ///< the unit id (slave address) the table answers to
   std::chrono::milliseconds tick{10};  ///< model step and longest wait of the server loop
-  std::chrono::milliseconds byte_timeout{50};  ///< gap allowed inside one request
+  std::chrono::milliseconds byte_timeout{50};  ///< longest pause allowed inside one request
   TableModelConfig model{};
 };
 
