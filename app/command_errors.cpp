@@ -6,6 +6,7 @@
 #include "redlab/estimators/block.hpp"
 #include "redlab/rig/block_file.hpp"
 #include "redlab/rig/rig_file.hpp"
+#include "redlab/rig/session_file.hpp"
 #include "redlab/rig/study_file.hpp"
 
 namespace redlab::app {
@@ -35,6 +36,14 @@ void run_subcommand(const std::string& name, const std::function<ExitCode()>& bo
     fail(name, kExitUsage, e.what());
   } catch (const rig::StudyFileError& e) {
     fail(name, kExitUsage, e.what());
+  } catch (const rig::SessionFileError& e) {
+    // A session file named on the command line that exists (without --force) or is not a readable
+    // session is a usage error; one that cannot be written is a failure.
+    using P = rig::SessionFileError::Problem;
+    const P p = e.problem();
+    const bool usage = p == P::kExists || p == P::kNotFound || p == P::kNotSqlite || p == P::kNotSession ||
+                       p == P::kNewerSchema || p == P::kDamaged;
+    fail(name, usage ? kExitUsage : kExitFailure, e.what());
   } catch (const std::invalid_argument& e) {
     fail(name, kExitUsage, e.what());
   } catch (const std::exception& e) {

@@ -54,7 +54,9 @@ class LinkError : public CommandError {
 /// Runs `body` as subcommand `name`'s callback. A CommandError prints its message and exits with
 /// its code; std::invalid_argument (a value the libraries refused) and the errors of files named
 /// on the command line (estimators::BlockError, rig::BlockFileError, rig::RigFileError,
-/// rig::StudyFileError) count as usage errors; any other exception exits 1. A body that returns
+/// rig::StudyFileError) count as usage errors, and so does a
+/// rig::SessionFileError for a session file that exists or is not a readable session (one that
+/// cannot be written exits 1); any other exception exits 1. A body that returns
 /// a non-zero code exits with it, without a message (the body printed its own summary). CLI11's
 /// own exceptions pass through untouched. "Exits" means: prints "redlab NAME: message" on stderr
 /// and throws CLI::RuntimeError(code), which main() returns.

@@ -78,21 +78,6 @@ std::uintmax_t file_bytes(const fs::path& path) {
   return total;
 }
 
-/// A SessionFileError as the command's error: a file named on the command line that exists or is
-/// not a session is a usage error (2), one that cannot be written a failure (1).
-[[noreturn]] void fail_with(const SessionFileError& e) {
-  using P = SessionFileError::Problem;
-  switch (e.problem()) {
-    case P::kExists:
-    case P::kNotFound:
-    case P::kNotSqlite:
-    case P::kNotSession:
-    case P::kNewerSchema:
-    case P::kDamaged: throw UsageError(e.what());
-    default: throw CommandError(kExitFailure, e.what());
-  }
-}
-
 std::string quoted_arg(const std::string& s) {
   const bool plain = !s.empty() && std::all_of(s.begin(), s.end(), [](char c) {
     return std::isalnum(static_cast<unsigned char>(c)) != 0 || std::string_view("-_./:=,+").find(c) != std::string_view::npos;
@@ -166,13 +151,10 @@ ExitCode record(const RecordArgs& a) {
   rig::RecorderOptions ro;
   ro.overwrite = a.force;
   std::optional<rig::Recorder> recorder;
-  try {
-    // Before the session starts: the file is refused or created before the rig comes up, and the
-    // recording holds the session's very first sample set.
-    recorder.emplace(session, a.out, info, ro);
-  } catch (const SessionFileError& e) {
-    fail_with(e);
-  }
+  // Before the session starts: the file is refused or created before the rig comes up, and the
+  // recording holds the session's very first sample set. A SessionFileError gets its status in
+  // run_subcommand() (command_errors.hpp).
+  recorder.emplace(session, a.out, info, ro);
   const fs::path out = a.out;
   const rig::Transition started = session.start();
   rig::SessionSnapshot snap;
@@ -320,12 +302,7 @@ std::string sets_text(const SessionSummary& s) {
 }
 
 ExitCode session_info(const std::string& file) {
-  SessionSummary s;
-  try {
-    s = summarise(file);
-  } catch (const SessionFileError& e) {
-    fail_with(e);
-  }
+  const SessionSummary s = summarise(file);  // a SessionFileError: its status in run_subcommand()
   const rig::SessionMetadata& m = s.meta;
   std::printf("file: %s (%s)\n", file.c_str(), size_text(s.bytes).c_str());
   std::printf("format: RedLab session, schema %d, written by %s\n", rig::kSessionSchemaVersion, or_dash(m.software).c_str());

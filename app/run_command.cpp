@@ -10,9 +10,11 @@
 #include <cmath>
 #include <cstdio>
 #include <deque>
+#include <filesystem>
 #include <memory>
 #include <optional>
 #include <string>
+#include <system_error>
 #include <vector>
 
 #include <fmt/format.h>
@@ -21,6 +23,7 @@
 #include "commands.hpp"
 #include "redlab/rig/live_pipeline.hpp"
 #include "redlab/rig/plan_file.hpp"
+#include "redlab/rig/recorder.hpp"
 #include "redlab/rig/rig_file.hpp"
 #include "redlab/rig/session.hpp"
 #include "redlab/rig/session_setup.hpp"
@@ -36,6 +39,8 @@ namespace {
 constexpr std::chrono::milliseconds kFramePeriod{100};
 /// Table step of an arrow key (rad).
 constexpr double kKeyStep_rad = 5.0 * kDegToRad;
+/// Longest note typed on the dashboard (bytes).
+constexpr std::size_t kMaxNoteBytes = 400;
 
 struct RunArgs {
   std::string rig;
@@ -50,6 +55,9 @@ struct RunArgs {
   bool unit_spread{false};
   std::string cal;  ///< --cal FILE: calibration file; overrides the rig file's `calibration` key
   std::vector<double> table_tilt_deg;  ///< simulated rig: its table's offsets (roll, pitch) in degrees
+  std::string record;  ///< --record FILE: the session file to record into (rig/docs/session-file.md)
+  bool force{false};   ///< --force: replace an existing --record file
+  std::string lab, group, operator_name;  ///< for the recording's metadata
   CLI::Option* rig_opt{nullptr};
   CLI::Option* block_opt{nullptr};
   CLI::Option* rate_opt{nullptr};
@@ -168,9 +176,51 @@ bool in_error(const rig::SessionSnapshot& s, const std::string& name, std::strin
   return false;
 }
 
+/// A note the --at list types into the recording's event log ("T:note TEXT").
+struct ScheduledNote {
+  double at_s{0.0};
+  std::string text;
+  bool done{false};
+};
+
+/// The --at entries that are notes, taken out of `a.at`'s list (the rest are Session commands).
+std::vector<ScheduledNote> parse_notes(const RunArgs& a) {
+  std::vector<ScheduledNote> notes;
+  for (const std::string& entry : a.at) {
+    const std::size_t colon = entry.find(':');
+    if (colon == std::string::npos) continue;
+    const std::string rest = entry.substr(colon + 1);
+    if (rest.rfind("note ", 0) != 0 && rest != "note") continue;
+    if (a.record.empty()) {
+      throw UsageError(fmt::format("--at '{}': a note goes into the recording's event log; give --record FILE", entry));
+    }
+    ScheduledNote n;
+    try {
+      std::size_t used = 0;
+      n.at_s = std::stod(entry.substr(0, colon), &used);
+      if (used != colon || !(n.at_s >= 0.0) || !std::isfinite(n.at_s)) throw std::invalid_argument("time");
+    } catch (const std::exception&) {
+      throw UsageError(fmt::format("--at '{}': give the time in seconds before the colon, e.g. 12.5:note table level",
+                                   entry));
+    }
+    n.text = rest.size() > 5 ? rest.substr(5) : std::string();
+    if (n.text.empty()) throw UsageError(fmt::format("--at '{}': the note has no text", entry));
+    notes.push_back(std::move(n));
+  }
+  return notes;
+}
+
+bool is_note_entry(const std::string& entry) {
+  const std::size_t colon = entry.find(':');
+  if (colon == std::string::npos) return false;
+  const std::string rest = entry.substr(colon + 1);
+  return rest.rfind("note ", 0) == 0 || rest == "note";
+}
+
 std::vector<rig::ScheduledCommand> parse_schedule(const RunArgs& a, int sensor_count, bool simulated) {
   std::vector<rig::ScheduledCommand> schedule;
   for (const std::string& entry : a.at) {
+    if (is_note_entry(entry)) continue;
     try {
       schedule.push_back(rig::parse_scheduled_command(entry, sensor_count));
     } catch (const rig::SessionCommandError& e) {
@@ -215,18 +265,25 @@ std::optional<rig::TableProfilePlayer> load_profile(const RunArgs& a, const rig:
 /// What the run has taken from the session's log: the lines it shows, the FDI events for the
 /// dashboard and the summary, and the failures of the scheduled commands (which decide exit 1).
 struct RunLog {
+  /// Lines the dashboard keeps: more than the tallest screen shows, and all of them are printed
+  /// when it closes.
+  static constexpr std::size_t kMessages = 64;
+
   bool dashboard{false};
-  std::deque<std::string> messages;        ///< dashboard: the newest four lines
+  std::deque<std::string> messages;        ///< dashboard: the newest kMessages lines
   std::deque<rig::SessionEvent> fdi_recent;  ///< dashboard: the newest four FDI events
   std::vector<rig::FdiEvent> fdi_all;      ///< summary
-  std::vector<std::uint64_t> scheduled;    ///< ids of the --at commands
+  std::vector<std::uint64_t> scheduled;    ///< ids of the --at commands (only their failures make exit 1)
   int commands_failed{0};
   std::uint64_t seen{0};
+  /// Dashboard: the line of the table's start-up homing while it runs. It is a state, not an
+  /// outcome, so it leaves the log with the table's next event (in position, stopped, link lost).
+  std::string homing_line;
 
   void show(const std::string& m) {
     if (dashboard) {
       messages.push_back(m);
-      while (messages.size() > 4) messages.pop_front();
+      while (messages.size() > kMessages) messages.pop_front();
     } else {
       std::printf("%s\n", m.c_str());
       std::fflush(stdout);
@@ -254,6 +311,16 @@ struct RunLog {
         std::fprintf(stderr, "%s\n", event_line(session, e).c_str());
         continue;
       }
+      if (dashboard && e.kind == rig::SessionEvent::Kind::kTable) {
+        if (!homing_line.empty()) {
+          messages.erase(std::remove(messages.begin(), messages.end(), homing_line), messages.end());
+          homing_line.clear();
+        }
+        // The start-up homing the table link starts by itself (label "start-up", table_link.hpp).
+        if (e.status == rig::CommandStatus::kOk && e.text.rfind("start-up: ", 0) == 0) {
+          homing_line = event_line(session, e);
+        }
+      }
       show(event_line(session, e));
     }
   }
@@ -279,12 +346,49 @@ void print_status_line(const rig::Session& session, const rig::SessionSnapshot& 
   std::fflush(stdout);
 }
 
-/// The dashboard's keys, turned into Session commands. Returns false on `q`.
+/// The dashboard's keys, turned into Session commands (the dashboard presents; the Session acts).
+/// Returns false on `q`.
 struct Keys {
+  explicit Keys(int sensor_count) : fault_cycle(static_cast<std::size_t>(sensor_count), 0) {}
+
   int selected_sensor{0};
-  std::size_t fault_cycle{0};
+  /// Per sensor: the kFaultCycle entry its next `f` injects.
+  std::vector<std::size_t> fault_cycle;
+  bool show_readings{false};
+  /// `n`: typing a note for the recording (Enter saves it, Esc drops it).
+  bool typing_note{false};
+  std::string note;
+  /// The recording, when there is one (notes go into its event log).
+  rig::Recorder* recorder{nullptr};
+
+  /// A key while a note is being typed.
+  void note_key(const KeyPress& k, RunLog& log) {
+    if (k.key != Key::kChar) return;
+    const auto c = static_cast<unsigned char>(k.ch);
+    if (c == '\r' || c == '\n') {
+      if (!note.empty()) {
+        recorder->note(note);
+        log.show("note: " + note);
+      }
+      typing_note = false;
+      note.clear();
+    } else if (c == 0x1b) {
+      typing_note = false;
+      note.clear();
+    } else if (c == 0x7f || c == 0x08) {
+      // One UTF-8 character back.
+      while (!note.empty() && (static_cast<unsigned char>(note.back()) & 0xC0U) == 0x80U) note.pop_back();
+      if (!note.empty()) note.pop_back();
+    } else if (c >= 0x20 && note.size() < kMaxNoteBytes) {
+      note.push_back(k.ch);
+    }
+  }
 
   bool handle(const KeyPress& k, rig::Session& session, RunLog& log) {
+    if (typing_note) {
+      note_key(k, log);
+      return true;
+    }
     const auto submit = [&](const std::string& text) {
       try {
         (void)session.submit(rig::session_command(session, text));
@@ -301,6 +405,7 @@ struct Keys {
       c.table.label = c.text;
       (void)session.submit(std::move(c));
     };
+    const int sensor = selected_sensor + 1;  // 1-based, as the commands take it
     switch (k.key) {
       case Key::kLeft: move_by(-kKeyStep_rad, 0.0, "←"); break;
       case Key::kRight: move_by(kKeyStep_rad, 0.0, "→"); break;
@@ -314,14 +419,25 @@ struct Keys {
         } else if (c >= '1' && c <= '9' && c - '1' < session.block().sensor_count()) {
           selected_sensor = c - '1';
         } else if (c == 'f' && session.simulated()) {
-          const FaultPreset& p = kFaultCycle[fault_cycle];
-          fault_cycle = (fault_cycle + 1) % kFaultCycleSize;
-          submit(fmt::format("clear {}", selected_sensor + 1));
-          submit(fmt::format("fault {} {} {}", selected_sensor + 1, p.kind, p.value));
+          std::size_t& next = fault_cycle[static_cast<std::size_t>(selected_sensor)];
+          const FaultPreset& p = kFaultCycle[next];
+          next = (next + 1) % kFaultCycleSize;
+          submit(fmt::format("clear {}", sensor));
+          submit(fmt::format("fault {} {} {}", sensor, p.kind, p.value));
         } else if (c == 'c' && session.simulated()) {
-          submit(fmt::format("clear {}", selected_sensor + 1));
+          submit(fmt::format("clear {}", sensor));
         } else if (c == 'a') {
+          submit(fmt::format("readmit {}", sensor));
+        } else if (c == 'A') {
           submit("readmit all");
+        } else if (c == 'p') {
+          show_readings = !show_readings;
+        } else if (c == 'n') {
+          if (recorder != nullptr) {
+            typing_note = true;
+          } else {
+            log.show("notes go into a recording: run with --record FILE to keep them");
+          }
         }
         break;
       }
@@ -330,9 +446,10 @@ struct Keys {
     return true;
   }
 
-  [[nodiscard]] std::string next_fault(const rig::Session& session) const {
-    const FaultPreset& p = kFaultCycle[fault_cycle];
-    return session.simulated() ? fmt::format("{} {}", p.kind, p.value) : "(faults need the simulated rig)";
+  /// What `f` injects next on the selected sensor.
+  [[nodiscard]] std::string next_fault() const {
+    const FaultPreset& p = kFaultCycle[fault_cycle[static_cast<std::size_t>(selected_sensor)]];
+    return *p.value == '\0' ? std::string(p.kind) : fmt::format("{} {}", p.kind, p.value);
   }
 };
 
@@ -344,7 +461,24 @@ ExitCode run(const RunArgs& a) {
     throw UsageError(fmt::format("--duration {} must be a positive number of seconds", a.duration_s));
   }
   std::vector<rig::ScheduledCommand> schedule = parse_schedule(a, config.pipeline.block.sensor_count(), simulated);
+  std::vector<ScheduledNote> notes = parse_notes(a);
   std::optional<rig::TableProfilePlayer> profile = load_profile(a, config);
+  rig::RecordingInfo info;
+  if (!a.record.empty()) {
+    info.lab = a.lab;
+    info.group = a.group;
+    info.operator_name = a.operator_name;
+    if (simulated) {
+      info.seed = a.seed;
+      info.calibration_file = a.cal;
+    } else {
+      info.rig_file = a.rig;
+      info.calibration_file = !a.cal.empty() ? a.cal : rig::load_rig_file(a.rig).calibration.string();
+    }
+    info.command_line = "redlab run --record " + a.record;
+  } else if (a.force || !a.lab.empty() || !a.group.empty() || !a.operator_name.empty()) {
+    throw UsageError("--force, --lab, --group and --operator describe a recording; give --record FILE");
+  }
 
   // The dashboard takes over the terminal before anything slow starts, so a Ctrl-C during
   // start-up already finds it in raw mode and restores it.
@@ -358,14 +492,34 @@ ExitCode run(const RunArgs& a) {
   }
 
   rig::Session session(std::move(config));
+  // The recorder before the session starts: the file is refused or created before the rig comes
+  // up, and it holds the session's very first sample set (recorder.hpp).
+  std::optional<rig::Recorder> recorder;
+  if (!a.record.empty()) {
+    rig::RecorderOptions ro;
+    ro.overwrite = a.force;
+    try {
+      recorder.emplace(session, a.record, info, ro);
+    } catch (const rig::SessionFileError&) {
+      if (terminal) terminal->restore();
+      throw;  // its status in run_subcommand()
+    }
+  }
   const rig::Transition started = session.start();
   rig::SessionSnapshot snap;
   session.snapshot(snap);
   std::string why;
   if (session.sensors() == nullptr || in_error(snap, "simulated rig", why) || in_error(snap, "sensor board", why)) {
     if (terminal) terminal->restore();
+    if (recorder) {
+      session.stop();
+      recorder->stop();
+      std::error_code ec;
+      std::filesystem::remove(a.record, ec);  // it holds no sample set: nothing recorded is lost
+    }
     throw LinkError(started.message);
   }
+  if (recorder) recorder->start();
   if (!terminal) {
     std::printf("source: %s\ncalibration: %s\n", session.config().source_text.c_str(),
                 session.config().calibration_text.c_str());
@@ -378,7 +532,10 @@ ExitCode run(const RunArgs& a) {
   int commands_sent = 0;
   RunLog log;
   log.dashboard = terminal.has_value();
-  Keys keys;
+  Keys keys(session.block().sensor_count());
+  keys.recorder = recorder ? &*recorder : nullptr;
+  bool recording_failed = false;
+  if (recorder) log.show("recording to " + a.record + (terminal ? " (n: type a note)" : ""));
   double next_status_s = 1.0;
   auto next_frame = std::chrono::steady_clock::now();
   std::vector<KeyPress> pressed;
@@ -404,6 +561,20 @@ ExitCode run(const RunArgs& a) {
       }
     }
     log.take(session);
+    if (recorder) {
+      for (ScheduledNote& n : notes) {
+        if (!n.done && n.at_s <= t) {
+          n.done = true;
+          recorder->note(n.text);
+          log.show("note: " + n.text);
+        }
+      }
+      if (!recording_failed && recorder->status().state == rig::RecorderState::kFailed) {
+        // The recording stops; the session goes on (recorder.hpp).
+        recording_failed = true;
+        log.show(recorder->status().message);
+      }
+    }
     if (profile) {
       std::vector<std::string> lines;
       profile->step(session, snap, lines);
@@ -430,8 +601,10 @@ ExitCode run(const RunArgs& a) {
         quit = true;
       }
       for (const KeyPress& k : pressed) quit = !keys.handle(k, session, log) || quit;
+      // A new size (SIGWINCH) or a key is drawn at once; otherwise about ten frames a second.
+      const bool redraw_now = RawTerminal::resized() || !pressed.empty();
       const auto now = std::chrono::steady_clock::now();
-      if (now >= next_frame) {
+      if (now >= next_frame || redraw_now) {
         next_frame = now + kFramePeriod;
         DashboardData d;
         d.source = session.config().source_text;
@@ -442,8 +615,11 @@ ExitCode run(const RunArgs& a) {
         d.session = &snap;
         d.fdi_events.assign(log.fdi_recent.begin(), log.fdi_recent.end());
         d.selected_sensor = keys.selected_sensor;
-        d.next_fault = keys.next_fault(session);
+        d.simulated = session.simulated();
+        d.next_fault = keys.next_fault();
+        d.show_readings = keys.show_readings;
         d.messages = log.messages;
+        if (keys.typing_note) d.messages.push_back("note (Enter saves it, Esc drops it): " + keys.note + "_");
         terminal->size(d.columns, d.rows);
         terminal->draw(render_dashboard(d));
       }
@@ -456,6 +632,9 @@ ExitCode run(const RunArgs& a) {
     for (const rig::ScheduledCommand& s : schedule) {
       if (!s.done) until(s.at_s);
     }
+    for (const ScheduledNote& n : notes) {
+      if (!n.done) until(n.at_s);
+    }
     if (!terminal) until(next_status_s);
     if (a.duration_opt->count() > 0) until(a.duration_s);
     pollfd in{terminal ? STDIN_FILENO : -1, POLLIN, 0};
@@ -467,6 +646,12 @@ ExitCode run(const RunArgs& a) {
   const double elapsed_s = session.now_s();
   session.stop();
   log.take(session);
+  // The recorder after the session: the file then holds every set up to the session's end.
+  std::optional<rig::RecorderStatus> recorded;
+  if (recorder) {
+    recorder->stop();
+    recorded = recorder->status();
+  }
   if (terminal) {
     terminal->restore();
     for (const std::string& m : log.messages) std::printf("%s\n", m.c_str());
@@ -474,7 +659,23 @@ ExitCode run(const RunArgs& a) {
   if (!end_reason.empty()) std::fprintf(stderr, "redlab run: %s\n", end_reason.c_str());
   session.snapshot(snap);
   print_summary(session.final_stats(), log.fdi_all, session, snap.link, elapsed_s, commands_sent, log.commands_failed);
+  if (recorded) {
+    if (recorded->state == rig::RecorderState::kFailed && !recording_failed) std::printf("%s\n", recorded->message.c_str());
+    std::printf("recorded %s: %llu sets in %llu batches, %llu events; dropped by the recorder %llu (at most %llu of %zu "
+                "waited in its queue)%s\n",
+                a.record.c_str(), static_cast<unsigned long long>(recorded->counts.sets),
+                static_cast<unsigned long long>(recorded->counts.batches),
+                static_cast<unsigned long long>(recorded->counts.events),
+                static_cast<unsigned long long>(recorded->counts.tap_dropped),
+                static_cast<unsigned long long>(recorded->counts.max_queue_depth), rig::SampleTap::kCapacity,
+                recorded->state == rig::RecorderState::kFailed ? "; the recording stopped early" : "");
+    std::fflush(stdout);
+  }
   if (exit_code == kExitOk && (snap.link.sets_lost() > 0 || log.commands_failed > 0)) exit_code = kExitFailure;
+  if (exit_code == kExitOk && recorded &&
+      (recorded->state == rig::RecorderState::kFailed || recorded->counts.tap_dropped > 0)) {
+    exit_code = kExitFailure;
+  }
   return exit_code;
 }
 
@@ -507,6 +708,12 @@ void add_run_command(CLI::App& app) {
   args->duration_opt = cmd->add_option("--duration", args->duration_s, "stop after SECONDS");
   cmd->add_flag("--no-dashboard", args->no_dashboard, "headless: a status line a second and a summary at the end");
   cmd->add_option("--at", args->at, "\"T:COMMAND\": run COMMAND at T seconds (repeatable; see app/docs/run.md)");
+  cmd->add_option("--record", args->record,
+                  "record the session into FILE (a session file, rig/docs/session-file.md); n types a note");
+  cmd->add_flag("--force", args->force, "with --record: replace an existing file");
+  cmd->add_option("--lab", args->lab, "with --record: the lab, for the file's metadata");
+  cmd->add_option("--group", args->group, "with --record: the group");
+  cmd->add_option("--operator", args->operator_name, "with --record: who ran it");
   args->profile_opt = cmd->add_option(
       "--profile", args->profile,
       "play a table profile: the positions and dwells of a plan file (rig/docs/plan-file.md); without --duration "

@@ -14,12 +14,15 @@ namespace redlab::app {
 namespace {
 
 volatile std::sig_atomic_t g_caught = 0;
+volatile std::sig_atomic_t g_resized = 0;
 
 extern "C" void on_signal(int sig) {
   if (g_caught == 0) {
     g_caught = sig;
   }
 }
+
+extern "C" void on_winch(int /*sig*/) { g_resized = 1; }
 
 void write_all(const char* data, std::size_t size) noexcept {
   while (size > 0) {
@@ -82,6 +85,12 @@ RawTerminal::RawTerminal() {
     throw std::runtime_error(std::string("cannot switch the terminal to raw input: ") + std::strerror(errno));
   }
   active_ = true;
+  g_resized = 0;
+  struct sigaction sa{};
+  sa.sa_handler = on_winch;
+  sigemptyset(&sa.sa_mask);
+  sa.sa_flags = 0;  // no SA_RESTART: the main loop's poll() returns at once and redraws
+  ::sigaction(SIGWINCH, &sa, &old_winch_);
   write_all(kEnterScreen, sizeof kEnterScreen - 1);
 }
 
@@ -92,8 +101,15 @@ void RawTerminal::restore() noexcept {
     return;
   }
   active_ = false;
+  ::sigaction(SIGWINCH, &old_winch_, nullptr);
   write_all(kLeaveScreen, sizeof kLeaveScreen - 1);
   ::tcsetattr(STDIN_FILENO, TCSANOW, &saved_);
+}
+
+bool RawTerminal::resized() noexcept {
+  if (g_resized == 0) return false;
+  g_resized = 0;
+  return true;
 }
 
 void RawTerminal::draw(const std::string& frame) noexcept { write_all(frame.data(), frame.size()); }

@@ -11,7 +11,10 @@
 //     tty still turns Ctrl-C into SIGINT), the alternate screen and a hidden cursor, and restores
 //     the saved attributes and the normal screen in restore() and in its destructor, so every
 //     way out of the program — normal end, a caught signal, an exception unwinding main — leaves
-//     the terminal as it was.
+//     the terminal as it was. Only SIGKILL leaves it raw: `reset` (or `stty sane`) restores it.
+//   - RawTerminal also catches SIGWINCH while it is active (the handler only sets a flag, and a
+//     blocking poll() returns EINTR at once), so the caller redraws for the new size right away
+//     (resized(), size()); the previous disposition is put back by restore().
 
 #include <signal.h>
 #include <termios.h>
@@ -50,9 +53,12 @@ class RawTerminal {
   void draw(const std::string& frame) noexcept;
   /// Terminal size (columns, rows); 80×24 when unknown.
   void size(int& columns, int& rows) const noexcept;
+  /// True once after each change of the terminal's size (SIGWINCH) since the last call.
+  [[nodiscard]] static bool resized() noexcept;
 
  private:
   termios saved_{};
+  struct sigaction old_winch_{};
   bool active_{false};
 };
 

@@ -21,12 +21,18 @@ redlab_add_test(test_app_table_cli
   LIBS redlab::rig util)
 target_compile_definitions(test_app_table_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
 add_dependencies(test_app_table_cli redlab)
-# `redlab run` headless with the simulated rig as its child, and the dashboard inside a pty.
+# `redlab run` headless with the simulated rig as its child, and the dashboard inside a pty and
+# inside tmux (its own server on a socket of the test's; the screen read with capture-pane).
 redlab_add_test(test_app_run_cli
   SOURCES test_run_cli.cpp
   LIBS util)
 target_compile_definitions(test_app_run_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
 add_dependencies(test_app_run_cli redlab)
+# -- run: the dashboard's frame --
+# render_dashboard (app/run/dashboard.hpp) on a terminal model of the test's: fits 80×24 and 160×48.
+redlab_add_test(test_app_dashboard
+  SOURCES test_dashboard.cpp
+  LIBS redlab::app fmt::fmt)
 # -- study command tests --
 redlab_add_test(test_app_study_cli
   SOURCES test_study_cli.cpp)

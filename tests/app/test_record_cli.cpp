@@ -154,4 +154,45 @@ TEST(RecordCli, SessionInfoRefusesAFileThatIsNotASessionNamingIt) {
   expect_has(none.err, "no such file");
 }
 
+TEST(RecordCli, RunRecordsItsSessionWithTheNotesAndNeverOverwrites) {
+  // `redlab run --record`: the dashboard's session recorded as `record` records it, with a note
+  // from --at in the event log at its time and the isolation of the fault the run injected.
+  const fs::path dir = fresh_dir("record_cli_run");
+  const fs::path file = dir / "run.sqlite";
+  const redlab::test::CliResult r =
+      run("run --no-dashboard --duration 2.5 --group 4 --record " + q(file) +
+          " --at '1:note the table is level' --at '1.5:fault 2 bias-step 1'");
+  ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  expect_has(r.out, "recording to " + file.string());
+  expect_has(r.out, "dropped by the recorder 0 ");
+  const redlab::rig::SessionFileReader reader(file);
+  EXPECT_EQ(reader.metadata().group, "4");
+  // 100 Hz for 2.5 s: every set the run processed (its summary's "processed N").
+  const long long processed = number_after(r.out, "processed ");
+  EXPECT_GT(processed, 200);
+  EXPECT_EQ(static_cast<long long>(reader.counts().sets), processed);
+  bool note = false;
+  bool isolation = false;
+  for (const redlab::rig::RecordedEvent& e : reader.events()) {
+    if (e.kind == redlab::rig::RecordedEventKind::kNote && e.text == "the table is level") {
+      note = true;
+      EXPECT_NEAR(e.t_s, 1.0, 0.3);
+    }
+    if (e.fdi && e.fdi->kind == redlab::rig::FdiEvent::Kind::kIsolated) isolation = true;
+  }
+  EXPECT_TRUE(note);
+  EXPECT_TRUE(isolation);
+  // The file is kept: a second run into it is refused before anything starts.
+  const auto bytes = fs::file_size(file);
+  const redlab::test::CliResult again = run("run --no-dashboard --duration 1 --record " + q(file));
+  EXPECT_EQ(again.exit_code, 2);
+  expect_has(again.err, file.string());
+  EXPECT_EQ(fs::file_size(file), bytes);
+  // A note needs a recording to go into.
+  const redlab::test::CliResult no_file = run("run --no-dashboard --duration 1 --at '0.5:note hello'");
+  EXPECT_EQ(no_file.exit_code, 2);
+  expect_has(no_file.err, "give --record FILE");
+  fs::remove_all(dir);
+}
+
 }  // namespace

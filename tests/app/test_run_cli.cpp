@@ -1,6 +1,7 @@
 // `redlab run` as a user runs it: headless with the simulated rig as its child process (a real
-// pty for the board, real Modbus TCP on loopback for the table), and the dashboard inside a pty
-// of the test's own (openpty + fork/exec), driven by keys and stopped with Ctrl-C.
+// pty for the board, real Modbus TCP on loopback for the table), the dashboard inside a pty of
+// the test's own (openpty + fork/exec), driven by keys and stopped with Ctrl-C, and the dashboard
+// inside tmux, whose screen (capture-pane) shows what a user's terminal of that size shows.
 #include <gtest/gtest.h>
 #include <fcntl.h>
 #include <poll.h>
@@ -14,9 +15,18 @@
 
 #include <cerrno>
 #include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
+#include <fstream>
+#include <functional>
 #include <regex>
+#include <sstream>
 #include <string>
+#include <thread>
+#include <tuple>
+#include <utility>
 #include <vector>
 
 namespace {
@@ -405,6 +415,386 @@ TEST(RunCli, CtrlCInTheDashboardRestoresTheTerminalAndStopsTheChild) {
   EXPECT_TRUE(same_attributes(before, after));
   // The normal screen and the cursor are back.
   EXPECT_NE(screen.find("\x1b[?25h\x1b[?1049l"), std::string::npos);
+}
+
+/// Runs `tmux ARGS...` (stdin and stderr on /dev/null); returns its stdout, and its exit status
+/// through `status`.
+std::string run_tmux(const std::vector<std::string>& args, int* status = nullptr) {
+  int out[2] = {-1, -1};
+  if (pipe2(out, O_CLOEXEC) != 0) return {};
+  std::vector<std::string> argv_text = {"tmux"};
+  argv_text.insert(argv_text.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (std::string& a : argv_text) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const int devnull = open("/dev/null", O_RDWR);
+    dup2(devnull, 0);
+    dup2(out[1], 1);
+    dup2(devnull, 2);
+    unsetenv("TMUX");  // a test run from inside tmux still gets a server of its own
+    execvp(argv[0], argv.data());
+    _exit(127);
+  }
+  close(out[1]);
+  std::string text;
+  char buf[4096];
+  for (;;) {
+    const ssize_t n = read(out[0], buf, sizeof buf);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) break;
+    text.append(buf, static_cast<std::size_t>(n));
+  }
+  close(out[0]);
+  int st = 0;
+  waitpid(pid, &st, 0);
+  if (status != nullptr) *status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  return text;
+}
+
+bool have_tmux() {
+  int status = -1;
+  (void)run_tmux({"-V"}, &status);
+  return status == 0;
+}
+
+/// The screen as rows of text (capture-pane: what the terminal shows, no escape sequences).
+using Screen = std::vector<std::string>;
+
+std::string screen_text(const Screen& s) {
+  std::string all;
+  for (const std::string& r : s) all += r + "\n";
+  return all;
+}
+
+bool has_row_starting(const Screen& s, const std::string& prefix) {
+  for (const std::string& r : s) {
+    if (r.rfind(prefix, 0) == 0) return true;
+  }
+  return false;
+}
+
+bool on_screen(const Screen& s, const std::string& text) { return screen_text(s).find(text) != std::string::npos; }
+
+/// `redlab ARGS` in the one window of a tmux server of the test's own (a socket in the test's
+/// temporary directory, no configuration file), detached, at COLUMNS × ROWS: keys go in with
+/// send-keys, the screen comes back with capture-pane. The shell that runs redlab writes its exit
+/// status to a file.
+class TmuxDashboard {
+ public:
+  TmuxDashboard(const std::vector<std::string>& args, int columns, int rows) {
+    static int count = 0;
+    const std::string base = testing::TempDir() + "redlab_tmux_" + std::to_string(getpid()) + "_" + std::to_string(++count);
+    socket_ = base + ".sock";
+    status_path_ = base + ".status";
+    std::remove(status_path_.c_str());
+    std::vector<std::string> command = {"-S", socket_, "-f", "/dev/null", "new-session", "-d", "-s", "dash",
+                                        "-x", std::to_string(columns), "-y", std::to_string(rows),
+                                        "sh", "-c", "\"$0\" \"$@\"; echo $? > '" + status_path_ + "'", REDLAB_BINARY};
+    command.insert(command.end(), args.begin(), args.end());
+    int status = -1;
+    (void)run_tmux(command, &status);
+    started_ = status == 0;
+  }
+  ~TmuxDashboard() {
+    if (started_ && !exited()) {
+      keys("q");  // an orderly end, so the simulated rig goes with it before the next test
+      int ignored = 0;
+      (void)wait_exit(15s, ignored);
+    }
+    (void)run_tmux({"-S", socket_, "kill-server"});
+    std::remove(socket_.c_str());
+    std::remove(status_path_.c_str());
+  }
+  [[nodiscard]] bool started() const { return started_; }
+
+  [[nodiscard]] Screen screen() const {
+    std::istringstream in(run_tmux({"-S", socket_, "capture-pane", "-p", "-t", "dash"}));
+    Screen rows;
+    for (std::string line; std::getline(in, line);) rows.push_back(line);
+    return rows;
+  }
+  /// Waits until `pred(screen)` holds or `timeout` passes; `last` is the screen seen last.
+  bool wait_screen(const std::function<bool(const Screen&)>& pred, std::chrono::milliseconds timeout, Screen& last) {
+    const auto deadline = Clock::now() + timeout;
+    for (;;) {
+      last = screen();
+      if (pred(last)) return true;
+      if (Clock::now() >= deadline || exited()) return false;
+      std::this_thread::sleep_for(100ms);  // the polling period; the deadline is the bound
+    }
+  }
+  /// Literal keys.
+  void keys(const std::string& text) { (void)run_tmux({"-S", socket_, "send-keys", "-t", "dash", "-l", text}); }
+  /// A named key: "Right", "Left", "Up", "Down".
+  void key(const std::string& name) { (void)run_tmux({"-S", socket_, "send-keys", "-t", "dash", name}); }
+  /// The terminal changes size: the program gets SIGWINCH.
+  void resize(int columns, int rows) {
+    (void)run_tmux({"-S", socket_, "resize-window", "-t", "dash", "-x", std::to_string(columns), "-y",
+                    std::to_string(rows)});
+  }
+  [[nodiscard]] bool exited() const { return access(status_path_.c_str(), F_OK) == 0 && read_status() >= 0; }
+  /// Waits for redlab to end; its exit status goes to `code`.
+  bool wait_exit(std::chrono::milliseconds timeout, int& code) {
+    const auto deadline = Clock::now() + timeout;
+    while (!exited()) {
+      if (Clock::now() >= deadline) return false;
+      std::this_thread::sleep_for(100ms);
+    }
+    code = read_status();
+    return true;
+  }
+
+ private:
+  [[nodiscard]] int read_status() const {
+    std::ifstream in(status_path_);
+    int code = -1;
+    return (in >> code) ? code : -1;
+  }
+  std::string socket_;
+  std::string status_path_;
+  bool started_{false};
+};
+
+/// The dashboard is up: the title on the first row, the estimates, the table homed and idle.
+bool dashboard_ready(const Screen& s) {
+  return !s.empty() && s[0].rfind("RedLab live", 0) == 0 && has_row_starting(s, "least-squares") &&
+         on_screen(s, "in-position") && on_screen(s, "table: in position at roll 0.000° pitch 0.000° (table)");
+}
+
+// Start-up (the child binds, the bank trains its net) within 60 s, every reaction within 20 s:
+// those are hangs, not slowness, even on a loaded machine.
+constexpr auto kStartUp = 60s;
+constexpr auto kReaction = 20s;
+
+TEST(RunCli, DashboardFitsEightyByTwentyFourAndFollowsTheTerminalToOneSixtyByFortyEight) {
+  ASSERT_TRUE(have_tmux()) << "these tests need tmux (apt-get install tmux)";
+  TmuxDashboard t({"run"}, 80, 24);
+  ASSERT_TRUE(t.started());
+  Screen s;
+  ASSERT_TRUE(t.wait_screen(dashboard_ready, kStartUp, s)) << screen_text(s);
+  // 80×24: nothing wrapped or scrolled away. The title is the first row, the column headers and
+  // the keys are there, and the command log holds the bottom rows.
+  EXPECT_EQ(s.size(), 24U);
+  EXPECT_EQ(s[0].rfind("RedLab live  t = ", 0), 0U) << screen_text(s);
+  EXPECT_TRUE(has_row_starting(s, "estimator         f_x m/s²   f_y m/s²   f_z m/s²   |error| m/s²  status"))
+      << screen_text(s);
+  // (The FDI state, the mask and the lost count are the bench's own business: not asserted.)
+  for (const char* row : {"no-redundancy", "neural-net", "truth", "FDI ", "    mask ", "link  lost ",
+                          "table in-position", "sensor [1] S1:", "q quit"}) {
+    EXPECT_TRUE(has_row_starting(s, row)) << row << "\n" << screen_text(s);
+  }
+  EXPECT_TRUE(has_row_starting(s, "  t = ")) << screen_text(s);  // the log
+
+  // 160×48: the window grows; the program redraws for it (SIGWINCH). Now the source fits in the
+  // title, the keys have their long form, and every link counter is shown.
+  t.resize(160, 48);
+  ASSERT_TRUE(t.wait_screen(
+      [](const Screen& x) { return x.size() == 48 && has_row_starting(x, "keys: ←/→ roll −/+5°"); }, kReaction, s))
+      << screen_text(s);
+  EXPECT_EQ(s[0].rfind("RedLab live  t = ", 0), 0U) << screen_text(s);
+  EXPECT_NE(s[0].find("simulated rig (pid "), std::string::npos) << screen_text(s);
+  EXPECT_TRUE(has_row_starting(s, "estimator ")) << screen_text(s);
+  EXPECT_TRUE(on_screen(s, "CAN frames 0")) << screen_text(s);
+  EXPECT_TRUE(has_row_starting(s, "  t = ")) << screen_text(s);
+
+  // Below 80×24 the screen says so instead of scrolling; back at 80×24 the dashboard returns.
+  // The message is broken into lines at spaces: read it as one text.
+  const auto said = [](const Screen& x) {
+    std::string text;
+    for (const std::string& r : x) text += r + " ";
+    return text;
+  };
+  t.resize(70, 20);
+  ASSERT_TRUE(t.wait_screen([&](const Screen& x) { return said(x).find("needs at least 80 × 24.") != std::string::npos; },
+                            kReaction, s))
+      << screen_text(s);
+  EXPECT_EQ(said(s).rfind("RedLab live: this terminal is 70 × 20 characters;", 0), 0U) << screen_text(s);
+  t.resize(80, 24);
+  ASSERT_TRUE(t.wait_screen(dashboard_ready, kReaction, s)) << screen_text(s);
+
+  t.keys("q");
+  int code = -1;
+  ASSERT_TRUE(t.wait_exit(15s, code));
+  EXPECT_EQ(code, 0);
+}
+
+TEST(RunCli, DashboardReadmitKeysBringBackTheSelectedSensorOrEveryOne) {
+  ASSERT_TRUE(have_tmux()) << "these tests need tmux (apt-get install tmux)";
+  TmuxDashboard t({"run"}, 160, 48);
+  ASSERT_TRUE(t.started());
+  Screen s;
+  ASSERT_TRUE(t.wait_screen(dashboard_ready, kStartUp, s)) << screen_text(s);
+  // S2 gets a 1 m/s² bias step (100 σ): the detector excludes it. Clearing the fault alone
+  // leaves it out; `a` re-admits the selected sensor, S2.
+  t.keys("2f");
+  ASSERT_TRUE(t.wait_screen([](const Screen& x) { return on_screen(x, "excluded: S2 "); }, kReaction, s))
+      << screen_text(s);
+  t.keys("c");
+  ASSERT_TRUE(t.wait_screen([](const Screen& x) { return on_screen(x, "clear 2 (simulated rig): ok"); }, kReaction, s))
+      << screen_text(s);
+  EXPECT_TRUE(on_screen(s, "excluded: S2 ")) << screen_text(s);
+  t.keys("a");
+  ASSERT_TRUE(t.wait_screen([](const Screen& x) { return on_screen(x, ": readmit "); }, kReaction, s))
+      << screen_text(s);
+  EXPECT_TRUE(on_screen(s, ": readmit 2: S2 back in the estimates")) << screen_text(s);
+  ASSERT_TRUE(t.wait_screen([](const Screen& x) { return on_screen(x, "(8/8)  excluded: none"); }, kReaction, s))
+      << screen_text(s);
+  // S3 out, and `A` re-admits every excluded sensor.
+  t.keys("3f");
+  ASSERT_TRUE(t.wait_screen([](const Screen& x) { return on_screen(x, "excluded: S3 "); }, kReaction, s))
+      << screen_text(s);
+  t.keys("c");
+  ASSERT_TRUE(t.wait_screen([](const Screen& x) { return on_screen(x, "clear 3 (simulated rig): ok"); }, kReaction, s))
+      << screen_text(s);
+  t.keys("A");
+  ASSERT_TRUE(t.wait_screen([](const Screen& x) { return on_screen(x, ": readmit all: every sensor back in the estimates"); },
+                            kReaction, s))
+      << screen_text(s);
+  ASSERT_TRUE(t.wait_screen([](const Screen& x) { return on_screen(x, "(8/8)  excluded: none"); }, kReaction, s))
+      << screen_text(s);
+}
+
+TEST(RunCli, DashboardFaultKeyCyclesTheFaultKindsOfEachSensorOnItsOwn) {
+  ASSERT_TRUE(have_tmux()) << "these tests need tmux (apt-get install tmux)";
+  TmuxDashboard t({"run"}, 160, 48);
+  ASSERT_TRUE(t.started());
+  Screen s;
+  ASSERT_TRUE(t.wait_screen(dashboard_ready, kStartUp, s)) << screen_text(s);
+  const auto injected = [](int sensor) {
+    return [sensor](const Screen& x) {
+      return std::regex_search(screen_text(x), std::regex(": fault " + std::to_string(sensor) + " [a-z-]+ [0-9.]* ?\\(simulated rig\\): ok"));
+    };
+  };
+  t.keys("1f");
+  ASSERT_TRUE(t.wait_screen(injected(1), kReaction, s)) << screen_text(s);
+  EXPECT_TRUE(on_screen(s, ": fault 1 bias-step 1.0 (simulated rig): ok")) << screen_text(s);
+  // Sensor 2 starts its own cycle at the first kind, not where sensor 1's left off.
+  t.keys("2");
+  ASSERT_TRUE(t.wait_screen([](const Screen& x) { return has_row_starting(x, "sensor [2] S2   f: inject bias-step 1.0"); },
+                            kReaction, s))
+      << screen_text(s);
+  t.keys("f");
+  ASSERT_TRUE(t.wait_screen(injected(2), kReaction, s)) << screen_text(s);
+  EXPECT_TRUE(on_screen(s, ": fault 2 bias-step 1.0 (simulated rig): ok")) << screen_text(s);
+  // Back on sensor 1, `f` goes on with its second kind.
+  t.keys("1");
+  ASSERT_TRUE(t.wait_screen([](const Screen& x) { return has_row_starting(x, "sensor [1] S1   f: inject bias-ramp 0.5"); },
+                            kReaction, s))
+      << screen_text(s);
+  t.keys("f");
+  ASSERT_TRUE(t.wait_screen([](const Screen& x) { return on_screen(x, ": fault 1 bias-ramp 0.5 (simulated rig): ok"); },
+                            kReaction, s))
+      << screen_text(s);
+}
+
+TEST(RunCli, DashboardReadingsPanelShowsEveryChannelInCountsAndMetresPerSecondSquared) {
+  ASSERT_TRUE(have_tmux()) << "these tests need tmux (apt-get install tmux)";
+  TmuxDashboard t({"run"}, 80, 24);
+  ASSERT_TRUE(t.started());
+  Screen s;
+  ASSERT_TRUE(t.wait_screen(dashboard_ready, kStartUp, s)) << screen_text(s);
+  EXPECT_FALSE(has_row_starting(s, "channel ")) << screen_text(s);  // off until `p`
+  // "S1.a  40334  5.6608  5.6619  -0.0011  in": label, counts, m/s², axis · truth, difference.
+  static const std::regex row(R"(^(S[1-4]\.[ab]) +(-?\d+) +(-?\d+\.\d{4}) +(-?\d+\.\d{4}) +([+-]\d+\.\d{4})  in$)");
+  const auto rows_of = [](const Screen& x) {
+    std::vector<std::smatch> found;
+    for (const std::string& r : x) {
+      std::smatch m;
+      if (std::regex_match(r, m, row)) found.push_back(m);
+    }
+    return found;
+  };
+  t.keys("p");
+  ASSERT_TRUE(t.wait_screen([&](const Screen& x) { return has_row_starting(x, "channel ") && rows_of(x).size() == 8; },
+                            kReaction, s))
+      << screen_text(s);
+  EXPECT_TRUE(has_row_starting(s, "channel    counts       m/s²   expected difference  state")) << screen_text(s);
+  EXPECT_EQ(s[0].rfind("RedLab live", 0), 0U);
+  EXPECT_TRUE(has_row_starting(s, "  t = ")) << screen_text(s);  // the log stays
+  // The simulated units are datasheet-typical and the table is level: every axis of the
+  // half-octahedron is on the 54.74° cone, so each expects g/√3 = 5.6619 m/s², and each reading
+  // is that plus its noise, σ = 0.0096 m/s² (run.md): 0.1 m/s² is over 10 σ.
+  const double g_over_sqrt3_mps2 = 9.80665 / std::sqrt(3.0);
+  for (const std::smatch& m : rows_of(s)) {
+    const double y = std::stod(m[3]);
+    const double expected = std::stod(m[4]);
+    EXPECT_NEAR(expected, g_over_sqrt3_mps2, 1e-3) << m[0];
+    EXPECT_NEAR(y, expected, 0.1) << m[0];
+    EXPECT_NEAR(std::stod(m[5]), y - expected, 2e-4) << m[0];
+    EXPECT_GT(std::stol(m[2]), 0) << m[0];  // the ADC's counts, a positive reading at 0.58 g
+  }
+  t.keys("p");
+  ASSERT_TRUE(t.wait_screen([](const Screen& x) { return !has_row_starting(x, "channel ") && has_row_starting(x, "estimator "); },
+                            kReaction, s))
+      << screen_text(s);
+}
+
+TEST(RunCli, DashboardDropsTheStartUpHomingLineOnceTheTableIsInPosition) {
+  ASSERT_TRUE(have_tmux()) << "these tests need tmux (apt-get install tmux)";
+  TmuxDashboard t({"run"}, 160, 48);
+  ASSERT_TRUE(t.started());
+  Screen s;
+  ASSERT_TRUE(t.wait_screen(dashboard_ready, kStartUp, s)) << screen_text(s);
+  EXPECT_FALSE(on_screen(s, "start-up: homing")) << screen_text(s);
+}
+
+TEST(RunCli, DashboardKeyRefusedDuringTheEStopLeavesTheExitStatusZero) {
+  ASSERT_TRUE(have_tmux()) << "these tests need tmux (apt-get install tmux)";
+  TmuxDashboard t({"run"}, 160, 48);
+  ASSERT_TRUE(t.started());
+  Screen s;
+  ASSERT_TRUE(t.wait_screen(dashboard_ready, kStartUp, s)) << screen_text(s);
+  t.keys("e");
+  ASSERT_TRUE(t.wait_screen([](const Screen& x) { return on_screen(x, "estop: emergency stop latched (table)"); },
+                            kReaction, s))
+      << screen_text(s);
+  t.key("Right");
+  t.keys("h");
+  ASSERT_TRUE(t.wait_screen(
+      [](const Screen& x) {
+        return on_screen(x, "key →: tilt table: move: the device refused") &&
+               on_screen(x, "home: tilt table: home: the device refused");
+      },
+      kReaction, s))
+      << screen_text(s);
+  // Exit 1 is for lost samples and failed --at commands (exit-codes.md), not for keys.
+  t.keys("q");
+  int code = -1;
+  ASSERT_TRUE(t.wait_exit(15s, code));
+  EXPECT_EQ(code, 0);
+}
+
+TEST(RunCli, TableStatusDoesNotShowARefusalWhoseCauseHasCleared) {
+  Process sim({"sim", "--modbus-port", "0"});
+  std::smatch m;
+  ASSERT_TRUE(sim.wait_for([&] { return sim.out.find("ready\n") != std::string::npos; }, 30s)) << sim.out << sim.err;
+  ASSERT_TRUE(std::regex_search(sim.out, m, std::regex(R"(modbus-tcp: 127\.0\.0\.1:(\d+))"))) << sim.out;
+  const std::string port = m[1].str();
+  const auto table = [&](std::vector<std::string> args) {
+    args.insert(args.begin(), {"table", "--port", port});
+    Process p(args);
+    EXPECT_TRUE(p.wait_exit(30s)) << p.out << p.err;
+    return std::make_pair(p.exit_code(), p.out + p.err);
+  };
+  // A move before homing is refused, and status says why while the table is still not homed.
+  EXPECT_EQ(table({"move", "5", "0"}).first, 1);
+  auto [code, text] = table({"status"});
+  EXPECT_EQ(code, 0) << text;
+  EXPECT_NE(text.find("last refusal: refused: the table is not homed (home it first)\n"), std::string::npos) << text;
+  // Homed and moved: that refusal is history.
+  EXPECT_EQ(table({"home", "--wait", "30"}).first, 0);
+  EXPECT_EQ(table({"move", "5", "0", "--wait", "30"}).first, 0);
+  std::tie(code, text) = table({"status"});
+  EXPECT_EQ(code, 0) << text;
+  EXPECT_NE(text.find("state: in-position\n"), std::string::npos) << text;
+  std::smatch refusal;
+  ASSERT_TRUE(std::regex_search(text, refusal, std::regex("last refusal: [^\n]*"))) << text;
+  EXPECT_EQ(refusal[0].str().find("not homed"), std::string::npos) << text;
+  EXPECT_EQ(refusal[0].str().rfind("last refusal: none in force", 0), 0U) << text;
+  kill(sim.pid(), SIGTERM);
+  EXPECT_TRUE(sim.wait_exit(15s));
 }
 
 }  // namespace
