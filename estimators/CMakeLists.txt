@@ -37,7 +37,7 @@ target_sources(redlab_estimators PRIVATE
   src/shaping_filter.cpp
   src/spectrum.cpp)
 # -- study: Monte Carlo --
-target_sources(redlab_estimators PRIVATE src/study.cpp src/study_claims.cpp)
+target_sources(redlab_estimators PRIVATE src/study.cpp src/study_claims.cpp src/study_theory.cpp)
 # -- calibration --
 target_sources(redlab_estimators PRIVATE src/calibration.cpp src/table_offsets.cpp)
 # -- calibration: table-free --

@@ -30,7 +30,7 @@ redlab_set_warnings(redlab_rig_sim)
 # ---- config: the files a user writes
 # The built-in studies are the TOML files under studies/, compiled in so that `redlab study`
 # finds them wherever the binary is.
-set(redlab_builtin_studies ml-vs-ls kalman-d kalman-lag nn-bias r-norm)
+set(redlab_builtin_studies ml-vs-ls kalman-d kalman-lag nn-bias r-norm kalman-d-range ml-correlation kalman-r-lag)
 set(redlab_study_entries "")
 foreach(study IN LISTS redlab_builtin_studies)
   set(study_file ${CMAKE_CURRENT_SOURCE_DIR}/studies/${study}.toml)

@@ -13,6 +13,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include <Eigen/Eigenvalues>
 #include <fmt/format.h>
 
 #include "redlab/gui/line_plot.hpp"
@@ -27,6 +28,21 @@ namespace fs = std::filesystem;
 const std::array<const char*, estimators::kBankEstimatorCount> kDisplay{
     "no redundancy (4)", "least squares (5)", "max likelihood (6)",
     "Bayesian (7)",      "Kalman (8)-(9)",    "neural net"};
+
+/// Every estimator of a point, the bank's six in slot order and then the variants.
+std::vector<const estimators::EstimatorStats*> all_stats(const estimators::StudyPoint& p) {
+  std::vector<const estimators::EstimatorStats*> out;
+  for (const estimators::EstimatorStats& s : p.estimators) out.push_back(&s);
+  for (const estimators::EstimatorStats& s : p.variants) out.push_back(&s);
+  return out;
+}
+
+/// Display names in all_stats() order: the bank's, then the variants' names.
+std::vector<std::string> display_names(const estimators::StudyResult& r) {
+  std::vector<std::string> out(kDisplay.begin(), kDisplay.end());
+  for (const estimators::EstimatorVariant& v : r.variants) out.push_back(v.name);
+  return out;
+}
 
 std::string sci(double x) {
   if (std::isnan(x)) return "n/a";
@@ -121,16 +137,117 @@ gui::LinePlot per_estimator(const estimators::StudyResult& r, std::string title,
   plot.y_label = std::move(y_label);
   plot.log_x = log_x(r);
   plot.log_y = log_y;
-  for (std::size_t e = 0; e < estimators::kBankEstimatorCount; ++e) {
+  const std::vector<std::string> names = display_names(r);
+  for (std::size_t e = 0; e < names.size(); ++e) {
     gui::PlotSeries s;
-    s.label = kDisplay[e];
+    s.label = names[e];
     for (std::size_t j = 0; j < r.points.size(); ++j) {
       s.x.push_back(plot_x(r, j));
-      s.y.push_back(y(r.points[j].estimators[e]));
+      s.y.push_back(y(*all_stats(r.points[j])[e]));
     }
     plot.series.push_back(std::move(s));
   }
   return plot;
+}
+
+/// Indices (into StudyResult::variants) of the Kalman variants.
+std::vector<std::size_t> kalman_variants(const estimators::StudyResult& r) {
+  std::vector<std::size_t> out;
+  for (std::size_t i = 0; i < r.variants.size(); ++i) {
+    if (r.variants[i].kind == estimators::VariantKind::kKalman) out.push_back(i);
+  }
+  return out;
+}
+
+/// The bank's Kalman filter and every Kalman variant: their mean square error (ratio = false),
+/// or each variant's over the bank filter's (ratio = true).
+gui::LinePlot kalman_mse_plot(const estimators::StudyResult& r, bool ratio) {
+  gui::LinePlot plot;
+  plot.x_label = x_label(r);
+  plot.log_x = log_x(r);
+  plot.log_y = true;
+  const std::size_t kf = slot(estimators::BankEstimator::kKalman);
+  if (ratio) {
+    plot.title = "Kalman filters with a fixed D against the one given the study's D";
+    plot.y_label = "mean square error / that of the filter with the study's D (1)";
+  } else {
+    plot.title = "Mean square error of the Kalman filters";
+    plot.y_label = "variance + systematic² ((m/s²)²)";
+    gui::PlotSeries bank;
+    bank.label = std::string(kDisplay[kf]) + ", the study's D";
+    for (std::size_t j = 0; j < r.points.size(); ++j) {
+      bank.x.push_back(plot_x(r, j));
+      bank.y.push_back(r.points[j].estimators[kf].mse_m2ps4);
+    }
+    plot.series.push_back(std::move(bank));
+  }
+  for (const std::size_t i : kalman_variants(r)) {
+    gui::PlotSeries s;
+    s.label = r.variants[i].name;
+    for (std::size_t j = 0; j < r.points.size(); ++j) {
+      const estimators::StudyPoint& p = r.points[j];
+      s.x.push_back(plot_x(r, j));
+      s.y.push_back(ratio ? p.variants[i].mse_m2ps4 / p.estimators[kf].mse_m2ps4 : p.variants[i].mse_m2ps4);
+    }
+    plot.series.push_back(std::move(s));
+  }
+  if (!ratio) {
+    gui::PlotSeries ls;
+    ls.label = kDisplay[slot(estimators::BankEstimator::kLeastSquares)];
+    for (std::size_t j = 0; j < r.points.size(); ++j) {
+      ls.x.push_back(plot_x(r, j));
+      ls.y.push_back(r.points[j].estimators[slot(estimators::BankEstimator::kLeastSquares)].mse_m2ps4);
+    }
+    plot.series.push_back(std::move(ls));
+  }
+  return plot;
+}
+
+/// The bank's Kalman filter, measured and in closed form: the lag at the first harmonic's
+/// frequency and the first step's response time (ms).
+gui::LinePlot kalman_theory_plot(const estimators::StudyResult& r) {
+  gui::LinePlot plot;
+  plot.title = "The Kalman filter against its closed-form steady state";
+  plot.x_label = x_label(r);
+  plot.y_label = "time (ms)";
+  plot.log_x = log_x(r);
+  const std::size_t kf = slot(estimators::BankEstimator::kKalman);
+  const auto series = [&](std::string label, const std::function<double(const estimators::StudyPoint&)>& y) {
+    gui::PlotSeries s;
+    s.label = std::move(label);
+    for (std::size_t j = 0; j < r.points.size(); ++j) {
+      s.x.push_back(plot_x(r, j));
+      s.y.push_back(y(r.points[j]));
+    }
+    plot.series.push_back(std::move(s));
+  };
+  const auto predicted = [](const estimators::StudyPoint& p) { return p.kalman_prediction.has_value(); };
+  const estimators::StudyPoint& first = r.points.front();
+  if (!first.estimators[kf].harmonics.empty()) {
+    series("lag at the input frequency, measured", [&](const estimators::StudyPoint& p) {
+      return p.estimators[kf].harmonics.front().lag_s * 1e3;
+    });
+    series("lag, closed form", [&](const estimators::StudyPoint& p) {
+      return predicted(p) ? p.kalman_prediction->harmonics.front().lag_s * 1e3 : std::nan("");
+    });
+  }
+  if (!first.estimators[kf].steps.empty()) {
+    series("step response time, measured", [&](const estimators::StudyPoint& p) {
+      return p.estimators[kf].steps.front().response_time_s * 1e3;
+    });
+    series("step response time, closed form", [&](const estimators::StudyPoint& p) {
+      return predicted(p) ? p.kalman_prediction->steps.front().response_time_s * 1e3 : std::nan("");
+    });
+  }
+  return plot;
+}
+
+/// A process-noise covariance as text: "d·I" with d when it is a multiple of I, else its
+/// largest eigenvalue ‖D‖₂.
+std::string d_text(const Mat3& D) {
+  if (D == Mat3(D(0, 0) * Mat3::Identity())) return fmt::format("{}·I", D(0, 0));
+  const Eigen::SelfAdjointEigenSolver<Mat3> eig(D, Eigen::EigenvaluesOnly);
+  return fmt::format("a matrix of ‖D‖₂ = {}", eig.eigenvalues().maxCoeff());
 }
 
 std::string setup_section(const estimators::StudyDefinition& d, const StudyProvenance& prov) {
@@ -157,9 +274,15 @@ std::string setup_section(const estimators::StudyDefinition& d, const StudyProve
                       n.r_norm_m2ps4 ? fmt::format(", scaled to ‖R‖ = {} (m/s²)²", *n.r_norm_m2ps4) : "",
                       c.noise == estimators::NoiseDistribution::kNormal ? "normal" : "uniform");
   }
-  md += fmt::format("| process noise of the truth | ‖D‖ = {} (m/s²)² per step |\n", c.D.norm());
+  md += "| process noise of the truth | D = " + d_text(c.D) + " (m/s²)² per step" +
+        (d.sweep.parameter == estimators::SweepParameter::kDNorm ? " (the sweep sets d)" : "") + " |\n";
+  if (!c.variants.empty()) {
+    std::string names;
+    for (const estimators::EstimatorVariant& v : c.variants) names += (names.empty() ? "" : ", ") + v.name;
+    md += "| variants beside the bank | " + names + " |\n";
+  }
   md += "| Kalman filter's D | " +
-        (c.kalman_D ? fmt::format("{} (m/s²)² per step", c.kalman_D->norm())
+        (c.kalman_D ? "D = " + d_text(*c.kalman_D) + " (m/s²)² per step"
                     : std::string("the truth's D (at least 1e-8 (m/s²)² per step)")) +
         (c.kalman_closure ? ", input closure (9) on" : "") + " |\n";
   const estimators::SensorErrors& e = c.sensor_errors;
@@ -191,13 +314,14 @@ std::string setup_section(const estimators::StudyDefinition& d, const StudyProve
 std::string estimator_table(const estimators::StudyResult& r, const std::string& heading,
                             const std::function<std::string(const estimators::EstimatorStats&)>& cell) {
   std::string md = "### " + heading + "\n\n| " + std::string(axis_label(r.parameter)) + " |";
-  for (const char* name : kDisplay) md += std::string(" ") + name + " |";
+  const std::vector<std::string> names = display_names(r);
+  for (const std::string& name : names) md += " " + name + " |";
   md += "\n|---|";
-  for (std::size_t e = 0; e < estimators::kBankEstimatorCount; ++e) md += "---|";
+  for (std::size_t e = 0; e < names.size(); ++e) md += "---|";
   md += "\n";
   for (const estimators::StudyPoint& p : r.points) {
     md += "| " + p.label + " |";
-    for (const estimators::EstimatorStats& s : p.estimators) md += " " + cell(s) + " |";
+    for (const estimators::EstimatorStats* s : all_stats(p)) md += " " + cell(*s) + " |";
     md += "\n";
   }
   return md + "\n";
@@ -223,14 +347,15 @@ std::string results_table(const estimators::StudyResult& r) {
 
 std::string csv_summary(const estimators::StudyResult& r) {
   std::string out = "point,x,label,estimator,mean_variance_m2ps4,variance_ratio_to_ls,variance_ratio_se,"
-                    "bias_norm_mps2,bias_ratio_to_ls,systematic_rms_mps2,samples,invalid_samples\n";
+                    "bias_norm_mps2,bias_ratio_to_ls,systematic_rms_mps2,samples,invalid_samples,mse_m2ps4\n";
   for (std::size_t j = 0; j < r.points.size(); ++j) {
     const estimators::StudyPoint& p = r.points[j];
-    for (const estimators::EstimatorStats& s : p.estimators) {
-      out += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label), s.name,
-                         csv(s.mean_variance_m2ps4), csv(s.variance_ratio_to_ls), csv(s.variance_ratio_se),
-                         csv(s.bias_norm_mps2), csv(s.bias_ratio_to_ls), csv(s.systematic_rms_mps2), s.samples,
-                         s.invalid_samples);
+    for (const estimators::EstimatorStats* sp : all_stats(p)) {
+      const estimators::EstimatorStats& s = *sp;
+      out += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label),
+                         csv_text(s.name), csv(s.mean_variance_m2ps4), csv(s.variance_ratio_to_ls),
+                         csv(s.variance_ratio_se), csv(s.bias_norm_mps2), csv(s.bias_ratio_to_ls),
+                         csv(s.systematic_rms_mps2), s.samples, s.invalid_samples, csv(s.mse_m2ps4));
     }
   }
   return out;
@@ -241,10 +366,11 @@ std::string csv_axes(const estimators::StudyResult& r) {
                     "systematic_rms_mps2,rms_mps2\n";
   for (std::size_t j = 0; j < r.points.size(); ++j) {
     const estimators::StudyPoint& p = r.points[j];
-    for (const estimators::EstimatorStats& s : p.estimators) {
+    for (const estimators::EstimatorStats* sp : all_stats(p)) {
+      const estimators::EstimatorStats& s = *sp;
       for (std::size_t a = 0; a < 3; ++a) {
         const estimators::AxisStats& x = s.axis[a];
-        out += fmt::format("{},{},{},{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label), s.name, "xyz"[a],
+        out += fmt::format("{},{},{},{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label), csv_text(s.name), "xyz"[a],
                            csv(x.bias_mps2), csv(x.bias_se_mps2), csv(x.variance_m2ps4),
                            csv(x.variance_se_m2ps4), csv(x.systematic_rms_mps2), csv(x.rms_mps2));
       }
@@ -254,17 +380,109 @@ std::string csv_axes(const estimators::StudyResult& r) {
 }
 
 std::string csv_harmonics(const estimators::StudyResult& r) {
-  std::string out = "point,x,label,estimator,axis,frequency_hz,gain,lag_s\n";
+  std::string out = "point,x,label,estimator,axis,frequency_hz,gain,lag_s,gain_se,lag_se_s\n";
   for (std::size_t j = 0; j < r.points.size(); ++j) {
     const estimators::StudyPoint& p = r.points[j];
-    for (const estimators::EstimatorStats& s : p.estimators) {
-      for (const estimators::HarmonicResponse& h : s.harmonics) {
-        out += fmt::format("{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label), s.name, "xyz"[h.axis],
-                           csv(h.frequency_hz), csv(h.gain), csv(h.lag_s));
+    for (const estimators::EstimatorStats* s : all_stats(p)) {
+      for (const estimators::HarmonicResponse& h : s->harmonics) {
+        out += fmt::format("{},{},{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label), csv_text(s->name),
+                           "xyz"[h.axis], csv(h.frequency_hz), csv(h.gain), csv(h.lag_s), csv(h.gain_se),
+                           csv(h.lag_se_s));
       }
     }
   }
   return out;
+}
+
+std::string csv_steps(const estimators::StudyResult& r) {
+  std::string out = "point,x,label,estimator,axis,t_step_s,step_mps2,response_time_s,response_time_se_s\n";
+  for (std::size_t j = 0; j < r.points.size(); ++j) {
+    const estimators::StudyPoint& p = r.points[j];
+    for (const estimators::EstimatorStats* s : all_stats(p)) {
+      for (const estimators::StepResponse& st : s->steps) {
+        out += fmt::format("{},{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label), csv_text(s->name),
+                           "xyz"[st.axis], csv(st.t_step_s), csv(st.step_mps2), csv(st.response_time_s),
+                           csv(st.response_time_se_s));
+      }
+    }
+  }
+  return out;
+}
+
+/// The bank's Kalman filter in closed form: one row per point and axis, with the first harmonic
+/// and the first step on that axis where there are any (empty cells otherwise).
+std::string csv_kalman_theory(const estimators::StudyResult& r) {
+  std::string out = "point,x,label,axis,steady_gain,low_frequency_lag_s,frequency_hz,gain,lag_s,response_time_s\n";
+  for (std::size_t j = 0; j < r.points.size(); ++j) {
+    const estimators::StudyPoint& p = r.points[j];
+    if (!p.kalman_prediction) continue;
+    const estimators::KalmanPrediction& kp = *p.kalman_prediction;
+    for (int a = 0; a < 3; ++a) {
+      std::string harmonic = ",,";
+      for (const estimators::HarmonicResponse& h : kp.harmonics) {
+        if (h.axis != a) continue;
+        harmonic = fmt::format("{},{},{}", csv(h.frequency_hz), csv(h.gain), csv(h.lag_s));
+        break;
+      }
+      std::string step;
+      for (const estimators::StepResponse& st : kp.steps) {
+        if (st.axis != a) continue;
+        step = csv(st.response_time_s);
+        break;
+      }
+      out += fmt::format("{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label), "xyz"[a],
+                         csv(kp.steady_gain(a)), csv(kp.low_frequency_lag_s(a)), harmonic, step);
+    }
+  }
+  return out;
+}
+
+/// The measured Kalman filter beside its closed form, per point: the steady gain on the axes
+/// of the first harmonic and the first step, the lag and gain there, the step response time.
+std::string kalman_theory_section(const estimators::StudyResult& r) {
+  const std::size_t kf = slot(estimators::BankEstimator::kKalman);
+  const estimators::EstimatorStats& first = r.points.front().estimators[kf];
+  const bool harmonic = !first.harmonics.empty();
+  const bool step = !first.steps.empty();
+  std::string md = "### The Kalman filter against its closed-form steady state\n\n";
+  md += "The filter's Riccati equation solved for its fixed point (the nominal unit, the point's R and "
+        "the filter's D, no input closure) gives the steady gain K; with it the filter is a fixed "
+        "linear system whose lag and step response follow in closed form "
+        "(`estimators/include/redlab/estimators/study_theory.hpp`). k is the diagonal of K·N on the "
+        "axis in question: for a decoupled axis the low-frequency lag is (1 − k)/k samples.\n\n";
+  md += "| " + std::string(axis_label(r.parameter)) + " |";
+  if (harmonic) {
+    md += fmt::format(" k ({}) | lag at the input frequency, measured (ms) | closed form (ms) | gain, measured | closed form |",
+                      "xyz"[first.harmonics.front().axis]);
+  }
+  if (step) {
+    md += fmt::format(" k ({}) | step response, measured (ms) | closed form (ms) |", "xyz"[first.steps.front().axis]);
+  }
+  md += "\n|---|";
+  md += harmonic ? "---|---|---|---|---|" : "";
+  md += step ? "---|---|---|" : "";
+  md += "\n";
+  for (const estimators::StudyPoint& p : r.points) {
+    const estimators::EstimatorStats& s = p.estimators[kf];
+    const estimators::KalmanPrediction* kp = p.kalman_prediction ? &*p.kalman_prediction : nullptr;
+    md += "| " + p.label + " |";
+    if (harmonic) {
+      const estimators::HarmonicResponse& h = s.harmonics.front();
+      md += fmt::format(" {} | {:.2f} ± {} | {} | {:.4f} ± {} | {} |",
+                        kp ? sci(kp->steady_gain(h.axis)) : "n/a", h.lag_s * 1e3, sci(h.lag_se_s * 1e3),
+                        kp ? fmt::format("{:.2f}", kp->harmonics.front().lag_s * 1e3) : "n/a", h.gain, sci(h.gain_se),
+                        kp ? fmt::format("{:.4f}", kp->harmonics.front().gain) : "n/a");
+    }
+    if (step) {
+      const estimators::StepResponse& st = s.steps.front();
+      md += fmt::format(" {} | {:.1f} ± {} | {} |", kp ? sci(kp->steady_gain(st.axis)) : "n/a",
+                        st.response_time_s * 1e3, sci(st.response_time_se_s * 1e3),
+                        kp ? fmt::format("{:.1f}", kp->steps.front().response_time_s * 1e3) : "n/a");
+    }
+    md += "\n";
+  }
+  return md + "\n(± one standard error: the lag's and gain's from the run-by-run fits, the response "
+              "time's from the ensemble mean's noise at the 10 % crossing.)\n\n";
 }
 
 std::string csv_fdi(const estimators::StudyResult& r) {
@@ -290,6 +508,7 @@ std::string verdict_section(const std::vector<estimators::ClaimVerdict>& verdict
   for (const estimators::ClaimVerdict& v : verdicts) {
     md += "- **" + std::string(to_string(v.verdict)) + "**: " + v.claim + "\n";
     md += "  - test: " + v.test + "\n";
+    if (!v.reading.empty()) md += "  - reading: " + v.reading + "\n";
     md += "  - numbers: " + v.evidence + "\n";
   }
   return md + "\n";
@@ -310,6 +529,11 @@ std::vector<fs::path> write_study_report(const estimators::StudyDefinition& stud
   std::vector<fs::path> written;
   const bool has_harmonics = !result.points.empty() && !result.points.front().estimators[0].harmonics.empty();
   const bool has_fdi = study.base.fault.has_value();
+  const bool has_steps = !result.points.empty() && !result.points.front().estimators[0].steps.empty();
+  const bool has_kalman_variants = !kalman_variants(result).empty();
+  const bool has_kalman_theory = (has_harmonics || has_steps) && !result.points.empty() &&
+                                 std::any_of(result.points.begin(), result.points.end(),
+                                             [](const estimators::StudyPoint& p) { return p.kalman_prediction.has_value(); });
 
   // Tables first: they are the record, the plots only show it.
   write_file(dir / "summary.csv", csv_summary(result));
@@ -319,6 +543,14 @@ std::vector<fs::path> write_study_report(const estimators::StudyDefinition& stud
   if (has_harmonics) {
     write_file(dir / "harmonics.csv", csv_harmonics(result));
     written.push_back(dir / "harmonics.csv");
+  }
+  if (has_steps) {
+    write_file(dir / "steps.csv", csv_steps(result));
+    written.push_back(dir / "steps.csv");
+  }
+  if (has_kalman_theory) {
+    write_file(dir / "kalman-theory.csv", csv_kalman_theory(result));
+    written.push_back(dir / "kalman-theory.csv");
   }
   write_file(dir / "fdi.csv", csv_fdi(result));
   written.push_back(dir / "fdi.csv");
@@ -353,6 +585,26 @@ std::vector<fs::path> write_study_report(const estimators::StudyDefinition& stud
                                      [](const estimators::EstimatorStats& s) { return s.harmonics.front().lag_s * 1e3; }),
                        "Delay of each estimator's response to the harmonic input (phase delay / ω)."});
   }
+  if (has_steps) {
+    figures.push_back({"step-response.png",
+                       per_estimator(result, "Step response time", "time to within 10 % of the step (ms)", false,
+                                     [](const estimators::EstimatorStats& s) { return s.steps.front().response_time_s * 1e3; }),
+                       "Time from the step until each estimator's mean estimate is within 10 % of the step of "
+                       "the new value (0: at once)."});
+  }
+  if (has_kalman_theory) {
+    figures.push_back({"kalman-theory.png", kalman_theory_plot(result),
+                       "The Kalman filter's lag and step response time as the runs measured them, and as the "
+                       "closed-form steady state predicts."});
+  }
+  if (has_kalman_variants) {
+    figures.push_back({"kalman-mse.png", kalman_mse_plot(result, false),
+                       "Mean square error (variance + systematic², log scale) of the Kalman filter with the "
+                       "study's D, of each Kalman filter with a fixed D, and of least squares."});
+    figures.push_back({"kalman-mse-ratio.png", kalman_mse_plot(result, true),
+                       "Each fixed-D Kalman filter's mean square error over that of the filter with the "
+                       "study's D (1: as good; log scale)."});
+  }
   std::string plot_failure;
   try {
     const gui::OffscreenDisplay display;  // one X server for all plots (a private Xvfb if needed)
@@ -378,6 +630,17 @@ std::vector<fs::path> write_study_report(const estimators::StudyDefinition& stud
       return fmt::format("{:.3f} / {:.2f}", s.harmonics.front().gain, s.harmonics.front().lag_s * 1e3);
     });
   }
+  if (has_steps) {
+    md += estimator_table(result, "Response to the step input: time to within 10 % (ms)", [](const estimators::EstimatorStats& s) {
+      const estimators::StepResponse& st = s.steps.front();
+      return fmt::format("{:.1f} ± {:.1f}", st.response_time_s * 1e3, st.response_time_se_s * 1e3);
+    });
+  }
+  if (has_kalman_variants) {
+    md += estimator_table(result, "Mean square error, variance + systematic² ((m/s²)², mean over the axes)",
+                          [](const estimators::EstimatorStats& s) { return sci(s.mse_m2ps4); });
+  }
+  if (has_kalman_theory) md += kalman_theory_section(result);
   if (has_fdi) {
     md += "### Fault detection\n\n| point | false alarms | correct isolations | false isolations | mean delay (ms) |\n|---|---|---|---|---|\n";
     for (const estimators::StudyPoint& p : result.points) {
@@ -396,6 +659,8 @@ std::vector<fs::path> write_study_report(const estimators::StudyDefinition& stud
   md += "## Files and reproduction\n\n";
   md += "- `summary.csv`: per point and estimator; `axes.csv`: per axis, with standard errors;";
   md += has_harmonics ? " `harmonics.csv`: gain and lag;" : "";
+  md += has_steps ? " `steps.csv`: step response times;" : "";
+  md += has_kalman_theory ? " `kalman-theory.csv`: the Kalman filter's closed-form steady state;" : "";
   md += " `fdi.csv`: the detector.\n";
   md += "- The same numbers again, on any number of threads: `" + prov.command + "`\n";
   write_file(dir / "report.md", md);

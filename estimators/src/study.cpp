@@ -15,6 +15,7 @@
 #include "redlab/estimators/nn_training_data.hpp"
 #include "redlab/estimators/number_text.hpp"
 #include "redlab/estimators/random.hpp"
+#include "redlab/estimators/study_theory.hpp"
 
 namespace redlab::estimators {
 namespace {
@@ -54,6 +55,51 @@ bool is_list_sweep(SweepParameter p) {
   return p == SweepParameter::kBlock || p == SweepParameter::kFailedSensors;
 }
 
+/// A step of a held piecewise input that falls inside the counted samples.
+struct StepSpec {
+  int axis{0};
+  double t_s{0.0};
+  double step{0.0};   // the jump on `axis` (m/s²)
+  int first{0};       // counted index of the first sample that carries the new value
+  int end{0};         // counted index one past the last sample before the next step or the end
+};
+
+/// First sample k whose time k·dt (as run_one computes it) is at or after t_s; `cap` if that is
+/// at or beyond sample `cap` (the run's length).
+int first_sample_at(double t_s, double dt, int cap) {
+  if (!(t_s / dt < cap)) return cap;
+  int k = std::max(0, static_cast<int>(std::floor(t_s / dt)) - 1);
+  while (k < cap && k * dt < t_s) ++k;
+  return k;
+}
+
+/// The steps of c's held piecewise input whose first sample is counted.
+std::vector<StepSpec> counted_steps(const StudyCase& c) {
+  std::vector<StepSpec> out;
+  if (!c.input.piecewise || c.input.piecewise->linear) return out;
+  const PiecewiseInput& p = *c.input.piecewise;
+  const double dt = 1.0 / c.rate_hz;
+  std::vector<std::pair<std::size_t, int>> changes;  // (point index, first sample)
+  for (std::size_t i = 1; i < p.t_s.size(); ++i) {
+    if (p.f_inB[i] != p.f_inB[i - 1]) changes.emplace_back(i, first_sample_at(p.t_s[i], dt, c.samples_per_run));
+  }
+  for (std::size_t j = 0; j < changes.size(); ++j) {
+    const auto [i, k] = changes[j];
+    const int k_end = j + 1 < changes.size() ? std::min(changes[j + 1].second, c.samples_per_run)
+                                             : c.samples_per_run;
+    if (k < c.warmup_samples || k >= k_end) continue;
+    const Vec3 jump = p.f_inB[i] - p.f_inB[i - 1];
+    StepSpec st;
+    jump.cwiseAbs().maxCoeff(&st.axis);
+    st.t_s = p.t_s[i];
+    st.step = jump(st.axis);
+    st.first = k - c.warmup_samples;
+    st.end = k_end - c.warmup_samples;
+    out.push_back(st);
+  }
+  return out;
+}
+
 /// Everything a run of one point needs that does not change from run to run.
 struct PointSetup {
   explicit PointSetup(StudyCase c) : study_case(std::move(c)) {}
@@ -67,6 +113,7 @@ struct PointSetup {
   ChannelMask mask;        // working channels from the start
   std::vector<ShapingFilter> filters;  // one per random input, discretised at dt
   std::optional<FeedForwardNet> net;
+  std::vector<StepSpec> steps;         // counted steps of a held piecewise input
   std::uint64_t seed{0};
   int fault_channels[2]{-1, -1};
   double fault_step[2]{0.0, 0.0};
@@ -89,7 +136,7 @@ struct RunAccum {
     std::vector<Fit> fits;
     std::int64_t invalid{0};
   };
-  std::array<Estimator, kBankEstimatorCount> est{};
+  std::vector<Estimator> est;  // the bank's six in slot order, then the variants
   std::int64_t fdi_samples_before_onset{0};
   std::int64_t alarms{0};
   std::int64_t false_alarms{0};
@@ -219,15 +266,20 @@ PointSetup make_setup(const StudyDefinition& study, int point) {
     data.Y.col(k) = s.N_true * f + s.b_true + s.L_R * z;
   }
   s.net = train_bank_net(data, n, c.net_training).net;
+  s.steps = counted_steps(c);
   return s;
 }
 
 /// Ensemble accumulators of a block of runs: one Welford per counted time step, estimator and
-/// axis, at index (k·kBankEstimatorCount + e)·3 + a.
+/// axis, at index (k·E + e)·3 + a, E the point's estimator count (the bank's six and the variants).
 using Ensemble = std::vector<RunAccum::Axis>;
 
-std::size_t ensemble_index(int k, std::size_t e, std::size_t a) {
-  return (static_cast<std::size_t>(k) * kBankEstimatorCount + e) * 3 + a;
+std::size_t estimator_count(const StudyCase& c) {
+  return kBankEstimatorCount + c.variants.size();
+}
+
+std::size_t ensemble_index(int k, std::size_t estimators, std::size_t e, std::size_t a) {
+  return (static_cast<std::size_t>(k) * estimators + e) * 3 + a;
 }
 
 /// The bank of a point, built once per block of runs (construction factorises and trains
@@ -238,22 +290,76 @@ std::unique_ptr<EstimatorBank> make_bank(const PointSetup& s) {
   options.fdi = c.fdi;
   options.fdi_excludes = c.fdi_excludes;
   options.net = s.net;
-  const double floor = kMinKalmanProcessNoise_m2ps4;
-  options.kalman.D_inB = c.kalman_D.value_or(c.D.norm() >= floor ? c.D : Mat3(floor * Mat3::Identity()));
+  options.kalman.D_inB = bank_kalman_D(c);
   options.kalman.input_closure = c.kalman_closure;
   return std::make_unique<EstimatorBank>(c.block, ChannelNoise::correlated(s.R), options);
 }
 
+/// The point's variants, built once per block of runs like the bank.
+using Variants = std::vector<std::unique_ptr<Estimator>>;
+Variants make_variants(const PointSetup& s) {
+  const StudyCase& c = s.study_case;
+  Variants out;
+  for (const EstimatorVariant& v : c.variants) {
+    switch (v.kind) {
+      case VariantKind::kKalman: {
+        KalmanOptions options;
+        options.D_inB = v.kalman_D;
+        options.input_closure = v.kalman_closure;
+        out.push_back(std::make_unique<Kalman>(c.block, ChannelNoise::correlated(s.R), options));
+        break;
+      }
+      case VariantKind::kDiagonalMl:
+        out.push_back(std::make_unique<MaxLikelihood>(c.block, ChannelNoise::independent(s.R.diagonal())));
+        break;
+    }
+  }
+  return out;
+}
+
+/// Error of one estimate into the run's and the ensemble's accumulators, and into the fits.
+void accumulate(const StudyCase& c, const Estimate& est, Status status, const Vec3& f, double t, int kc,
+                std::size_t e, RunAccum& acc, Ensemble& ensemble) {
+  RunAccum::Estimator& ae = acc.est[e];
+  if (status != Status::kOk || !est.valid) {
+    ++ae.invalid;
+    return;
+  }
+  const Vec3& fe = est.f_inB;
+  const std::size_t estimators = acc.est.size();
+  for (std::size_t a = 0; a < 3; ++a) {
+    const double err = fe(static_cast<Eigen::Index>(a)) - f(static_cast<Eigen::Index>(a));
+    welford(ae.axis[a], err);
+    welford(ensemble[ensemble_index(kc, estimators, e, a)], err);
+  }
+  for (std::size_t h = 0; h < c.input.harmonics.size(); ++h) {
+    const HarmonicInput& hi = c.input.harmonics[h];
+    const double w = 2.0 * kPi * hi.frequency_hz * t;
+    const Vec3 phi(1.0, std::sin(w), std::cos(w));
+    // The estimate with the rest of the truth taken off: what is left is the estimator's
+    // response to this harmonic, plus its error.
+    const double z = fe(hi.axis) - (f(hi.axis) - harmonic_value(hi, t));
+    ae.fits[h].A.noalias() += phi * phi.transpose();
+    ae.fits[h].b += phi * z;
+  }
+}
+
 void run_one(const PointSetup& s, std::uint64_t run_seed, RunAccum& acc, Ensemble& ensemble,
-             EstimatorBank& bank) {
+             EstimatorBank& bank, Variants& variants) {
   const StudyCase& c = s.study_case;
   const int n = c.block.channel_count();
   const double dt = 1.0 / c.rate_hz;
 
   // Every run starts from the point's mask (an earlier run may have excluded a sensor) with the
-  // filters and the detector restarted.
+  // filters and the detector restarted; the variants likewise.
   if (bank.mask() != s.mask) bank.set_mask(s.mask);
   bank.reset();
+  ChannelMask variant_mask = s.mask;
+  for (auto& v : variants) {
+    v->set_mask(s.mask);
+    v->reset();
+  }
+  acc.est.assign(estimator_count(c), {});
 
   SimRng truth_rng(derive_seed(run_seed, kStreamTruth));
   SimRng noise_rng(derive_seed(run_seed, kStreamNoise));
@@ -270,6 +376,7 @@ void run_one(const PointSetup& s, std::uint64_t run_seed, RunAccum& acc, Ensembl
   Measurement m{VecN::Zero(n), s.mask};
   VecN v(n);
   BankResult out;
+  Estimate variant_out;
   FdiState previous = FdiState::kMonitoring;
   const double onset = c.fault ? c.fault->onset_s : std::numeric_limits<double>::infinity();
   for (int k = 0; k < c.samples_per_run; ++k) {
@@ -294,6 +401,11 @@ void run_one(const PointSetup& s, std::uint64_t run_seed, RunAccum& acc, Ensembl
       }
     }
     bank.update(m, dt, out);
+    // The variants see the bank's working channels (the detector's exclusions included).
+    if (out.mask != variant_mask) {
+      variant_mask = out.mask;
+      for (auto& vr : variants) vr->set_mask(variant_mask);
+    }
 
     // The detector's events.
     const FdiState state = out.fdi.state;
@@ -311,33 +423,32 @@ void run_one(const PointSetup& s, std::uint64_t run_seed, RunAccum& acc, Ensembl
     }
     previous = state;
 
-    if (k < c.warmup_samples) continue;
+    if (k < c.warmup_samples) {
+      for (auto& vr : variants) vr->update(m, dt, variant_out);
+      continue;
+    }
+    const int kc = k - c.warmup_samples;
     for (std::size_t e = 0; e < kBankEstimatorCount; ++e) {
       const BankEstimate& be = out.estimators[e];
-      RunAccum::Estimator& ae = acc.est[e];
-      if (be.status != Status::kOk || !be.estimate.valid) {
-        ++ae.invalid;
-        continue;
-      }
-      const Vec3& fe = be.estimate.f_inB;
-      const int kc = k - c.warmup_samples;
-      for (std::size_t a = 0; a < 3; ++a) {
-        const double err = fe(static_cast<Eigen::Index>(a)) - f(static_cast<Eigen::Index>(a));
-        welford(ae.axis[a], err);
-        welford(ensemble[ensemble_index(kc, e, a)], err);
-      }
-      for (std::size_t h = 0; h < c.input.harmonics.size(); ++h) {
-        const HarmonicInput& hi = c.input.harmonics[h];
-        const double w = 2.0 * kPi * hi.frequency_hz * t;
-        const Vec3 phi(1.0, std::sin(w), std::cos(w));
-        // The estimate with the rest of the truth taken off: what is left is the estimator's
-        // response to this harmonic, plus its error.
-        const double z = fe(hi.axis) - (f(hi.axis) - harmonic_value(hi, t));
-        ae.fits[h].A.noalias() += phi * phi.transpose();
-        ae.fits[h].b += phi * z;
-      }
+      accumulate(c, be.estimate, be.status, f, t, kc, e, acc, ensemble);
+    }
+    for (std::size_t j = 0; j < variants.size(); ++j) {
+      const Status st = variants[j]->update(m, dt, variant_out);
+      accumulate(c, variant_out, st, f, t, kc, kBankEstimatorCount + j, acc, ensemble);
     }
   }
+}
+
+/// Gain and lag (s) of the fit c + p·sin + q·cos of response to `hi` (coef = (c, p, q)).
+std::pair<double, double> gain_and_lag(const HarmonicInput& hi, const Vec3& coef) {
+  const double amplitude = std::hypot(coef(1), coef(2));
+  const double gain = std::abs(hi.amplitude_mps2) > 0.0 ? amplitude / std::abs(hi.amplitude_mps2)
+                                                        : std::numeric_limits<double>::quiet_NaN();
+  // sin(ωt + θ) = sin ωt·cos θ + cos ωt·sin θ: the fitted phase is atan2(q, p).
+  double delay = hi.phase_rad - std::atan2(coef(2), coef(1));
+  if (hi.amplitude_mps2 < 0.0) delay += kPi;
+  delay = std::remainder(delay, 2.0 * kPi);
+  return {gain, delay / (2.0 * kPi * hi.frequency_hz)};
 }
 
 }  // namespace
@@ -368,6 +479,37 @@ std::string_view axis_label(SweepParameter p) {
     case SweepParameter::kFailedSensors: return "failed sensors";
   }
   return "point";
+}
+
+std::string default_variant_name(const EstimatorVariant& v) {
+  switch (v.kind) {
+    case VariantKind::kKalman: {
+      const double d = v.kalman_D(0, 0);
+      const bool isotropic = v.kalman_D == Mat3(d * Mat3::Identity());
+      return "kalman(" + (isotropic ? "d=" + number_text(d) : std::string("D")) +
+             (v.kalman_closure ? "+closure" : "") + ")";
+    }
+    case VariantKind::kDiagonalMl: return "max-likelihood(diagonal)";
+  }
+  return "variant";
+}
+
+Mat3 bank_kalman_D(const StudyCase& c) {
+  const double floor = kMinKalmanProcessNoise_m2ps4;
+  return c.kalman_D.value_or(c.D.norm() >= floor ? c.D : Mat3(floor * Mat3::Identity()));
+}
+
+double step_response_time(std::span<const double> remaining, double dt_s, int* crossing) {
+  if (crossing != nullptr) *crossing = -1;
+  for (std::size_t j = 0; j < remaining.size(); ++j) {
+    if (!(remaining[j] <= kStepSettledFraction)) continue;
+    if (crossing != nullptr) *crossing = static_cast<int>(j);
+    if (j == 0) return 0.0;
+    const double before = remaining[j - 1];
+    const double fraction = (before - kStepSettledFraction) / (before - remaining[j]);
+    return (static_cast<double>(j) - 1.0 + fraction) * dt_s;
+  }
+  return std::numeric_limits<double>::quiet_NaN();
 }
 
 int Sweep::point_count() const {
@@ -528,6 +670,26 @@ void validate(const StudyDefinition& study) {
     if (!(std::isfinite(x) && x >= 0.0)) fail(study, "sensor_errors must be finite and ≥ 0");
   }
   if (b.net_training.sample_count < 1) fail(study, "neural_net.samples must be ≥ 1");
+  for (std::size_t i = 0; i < b.variants.size(); ++i) {
+    const EstimatorVariant& v = b.variants[i];
+    const std::string field = "variant[" + std::to_string(i) + "]";
+    if (v.name.empty()) fail(study, field + " has no name");
+    for (const char* bank_name : kEstimatorNames) {
+      if (v.name == bank_name) fail(study, field + " name = " + v.name + " is a bank estimator's; give another");
+    }
+    for (std::size_t k = 0; k < i; ++k) {
+      if (b.variants[k].name == v.name) {
+        fail(study, field + " name = " + v.name + " is taken by variant[" + std::to_string(k) + "]");
+      }
+    }
+    if (v.kind == VariantKind::kKalman) {
+      const Eigen::SelfAdjointEigenSolver<Mat3> eig(v.kalman_D, Eigen::EigenvaluesOnly);
+      if (!v.kalman_D.allFinite() || !v.kalman_D.isApprox(v.kalman_D.transpose()) ||
+          eig.eigenvalues().minCoeff() < -1e-12 * std::max(1e-300, v.kalman_D.norm())) {
+        fail(study, field + " (" + v.name + "): its D must be finite, symmetric and positive semidefinite");
+      }
+    }
+  }
 
   if (sw.parameter == SweepParameter::kInputFrequency && b.input.harmonics.empty()) {
     fail(study, "the sweep over input-frequency needs at least one harmonic input");
@@ -580,6 +742,169 @@ void serial_for(int count, const std::function<void(int)>& task) {
   for (int i = 0; i < count; ++i) task(i);
 }
 
+namespace {
+
+/// The statistics of estimator e (a bank slot, or kBankEstimatorCount + a variant's index) at
+/// a point, from its runs (`accums`, in run order) and the combined ensemble. The ratios to LS
+/// are filled in afterwards, when LS's statistics exist.
+EstimatorStats reduce_estimator(const PointSetup& s, std::span<const RunAccum> accums,
+                                const Ensemble& ensemble, std::size_t e, std::string name) {
+  const StudyCase& c = s.study_case;
+  const std::size_t estimators = estimator_count(c);
+  const int counted_steps = c.samples_per_run - c.warmup_samples;
+  const double dt = 1.0 / c.rate_hz;
+  EstimatorStats st;
+  st.name = std::move(name);
+  double variance_sum = 0.0;
+  double systematic_sq = 0.0;
+  double mse_sum = 0.0;
+  Vec3 bias = Vec3::Zero();
+  for (std::size_t a = 0; a < 3; ++a) {
+    RunAccum::Axis total;
+    RunAccum::Axis run_means;  // Welford over the runs' means, for the bias's SE
+    RunAccum::Axis run_variances;
+    for (const RunAccum& acc : accums) {
+      const RunAccum::Axis& ra = acc.est[e].axis[a];
+      combine(total, ra);
+      if (ra.n > 0) welford(run_means, ra.mean);
+      if (ra.n > 1) welford(run_variances, ra.m2 / static_cast<double>(ra.n - 1));
+    }
+    // Across runs at each time step: the within-step variance pooled over the steps, and
+    // the squared ensemble mean with its expected noise part (variance / runs) taken off.
+    double m2_within = 0.0;
+    std::int64_t dof = 0;
+    for (int k = 0; k < counted_steps; ++k) {
+      const RunAccum::Axis& ek = ensemble[ensemble_index(k, estimators, e, a)];
+      if (ek.n < 2) continue;
+      m2_within += ek.m2;
+      dof += ek.n - 1;
+    }
+    const double var_within = dof > 0 ? m2_within / static_cast<double>(dof)
+                                       : std::numeric_limits<double>::quiet_NaN();
+    double sys_sum = 0.0;
+    std::int64_t sys_n = 0;
+    for (int k = 0; k < counted_steps; ++k) {
+      const RunAccum::Axis& ek = ensemble[ensemble_index(k, estimators, e, a)];
+      if (ek.n < 2) continue;
+      sys_sum += static_cast<double>(ek.n) * (ek.mean * ek.mean - var_within / static_cast<double>(ek.n));
+      sys_n += ek.n;
+    }
+    AxisStats& as = st.axis[a];
+    as.variance_se_m2ps4 = standard_error(run_variances);
+    as.bias_mps2 = total.mean;
+    as.variance_m2ps4 = var_within;
+    as.systematic_rms_mps2 = sys_n > 0 ? std::sqrt(std::max(0.0, sys_sum / static_cast<double>(sys_n)))
+                                       : std::numeric_limits<double>::quiet_NaN();
+    systematic_sq += as.systematic_rms_mps2 * as.systematic_rms_mps2;
+    mse_sum += as.variance_m2ps4 + as.systematic_rms_mps2 * as.systematic_rms_mps2;
+    as.bias_se_mps2 = standard_error(run_means);
+    const double pooled = total.n > 1 ? total.m2 / static_cast<double>(total.n - 1) : 0.0;
+    as.rms_mps2 = std::sqrt(as.bias_mps2 * as.bias_mps2 + pooled);
+    variance_sum += as.variance_m2ps4;
+    bias(static_cast<Eigen::Index>(a)) = as.bias_mps2;
+    st.samples = total.n;
+  }
+  st.mean_variance_m2ps4 = variance_sum / 3.0;
+  st.bias_norm_mps2 = bias.norm();
+  st.systematic_rms_mps2 = std::sqrt(systematic_sq);
+  st.mse_m2ps4 = mse_sum / 3.0;
+  for (const RunAccum& acc : accums) {
+    st.invalid_samples += acc.est[e].invalid;
+    double run_mse = 0.0;
+    for (const RunAccum::Axis& ra : acc.est[e].axis) {
+      run_mse += ra.n > 0 ? ra.m2 / static_cast<double>(ra.n) + ra.mean * ra.mean
+                          : std::numeric_limits<double>::quiet_NaN();
+    }
+    st.run_mse_m2ps4.push_back(run_mse / 3.0);
+  }
+
+  for (std::size_t h = 0; h < c.input.harmonics.size(); ++h) {
+    const HarmonicInput& hi = c.input.harmonics[h];
+    Mat3 A = Mat3::Zero();
+    Vec3 b = Vec3::Zero();
+    RunAccum::Axis run_gains;
+    RunAccum::Axis run_lags;
+    for (const RunAccum& acc : accums) {
+      const RunAccum::Fit& f = acc.est[e].fits[h];
+      A += f.A;
+      b += f.b;
+      if (f.A(0, 0) < 3.0) continue;  // fewer than three samples: no fit of three coefficients
+      const auto [gain, lag] = gain_and_lag(hi, f.A.ldlt().solve(f.b));
+      welford(run_gains, gain);
+      welford(run_lags, lag);
+    }
+    HarmonicResponse resp;
+    resp.axis = hi.axis;
+    resp.frequency_hz = hi.frequency_hz;
+    std::tie(resp.gain, resp.lag_s) = gain_and_lag(hi, A.ldlt().solve(b));
+    resp.gain_se = standard_error(run_gains);
+    resp.lag_se_s = standard_error(run_lags);
+    st.harmonics.push_back(resp);
+  }
+
+  for (const StepSpec& sp : s.steps) {
+    StepResponse sr;
+    sr.axis = sp.axis;
+    sr.t_step_s = sp.t_s;
+    sr.step_mps2 = sp.step;
+    // The estimate's error is estimate − new value; before the step it was the old − new value,
+    // −step: the remaining fraction is the ensemble-mean error over −step.
+    std::vector<double> remaining;
+    for (int k = sp.first; k < sp.end; ++k) {
+      remaining.push_back(ensemble[ensemble_index(k, estimators, e, static_cast<std::size_t>(sp.axis))].mean /
+                          -sp.step);
+    }
+    int j = -1;
+    sr.response_time_s = step_response_time(remaining, dt, &j);
+    if (j == 0) {
+      sr.response_time_se_s = 0.0;  // settled at the first sample: 0 by the rule
+    } else if (j > 0) {
+      const RunAccum::Axis& ek =
+          ensemble[ensemble_index(sp.first + j, estimators, e, static_cast<std::size_t>(sp.axis))];
+      const double slope = remaining[static_cast<std::size_t>(j) - 1] - remaining[static_cast<std::size_t>(j)];
+      sr.response_time_se_s = standard_error(ek) / std::abs(sp.step) / slope * dt;
+    }
+    st.steps.push_back(sr);
+  }
+  return st;
+}
+
+/// The closed-form steady state of the bank's Kalman filter at the point (study_theory.hpp), or
+/// nullopt when there is none to compare with (input closure on, or a D that is not positive
+/// definite).
+std::optional<KalmanPrediction> predict_kalman(const PointSetup& s) {
+  const StudyCase& c = s.study_case;
+  if (c.kalman_closure) return std::nullopt;
+  const Mat3 D = bank_kalman_D(c);
+  if (Eigen::SelfAdjointEigenSolver<Mat3>(D, Eigen::EigenvaluesOnly).eigenvalues().minCoeff() <= 0.0) {
+    return std::nullopt;
+  }
+  const WorkingChannels w = WorkingChannels::of(s.mask, c.block.channel_count());
+  const KalmanSteadyState ss = kalman_steady_state(select_rows(c.block.N(), w), select_block(s.R, w), D);
+  const double dt = 1.0 / c.rate_hz;
+  KalmanPrediction kp;
+  kp.steady_gain = ss.KM.diagonal();
+  kp.low_frequency_lag_s = steady_state_low_frequency_lag(ss, dt);
+  for (const HarmonicInput& h : c.input.harmonics) {
+    kp.harmonics.push_back(steady_state_harmonic(ss, h.axis, h.frequency_hz, dt));
+  }
+  for (const StepSpec& sp : s.steps) {
+    StepResponse sr;
+    sr.axis = sp.axis;
+    sr.t_step_s = sp.t_s;
+    sr.step_mps2 = sp.step;
+    sr.response_time_s = steady_state_step_response_time(ss, sp.axis, dt, sp.end - sp.first);
+    kp.steps.push_back(sr);
+  }
+  return kp;
+}
+
+double largest_eigenvalue(const MatNN& m) {
+  return Eigen::SelfAdjointEigenSolver<MatNN>(m, Eigen::EigenvaluesOnly).eigenvalues().maxCoeff();
+}
+
+}  // namespace
+
 StudyResult run_study(const StudyDefinition& study, const ParallelFor& parallel_for) {
   validate(study);
   const int points = study.sweep.point_count();
@@ -615,14 +940,19 @@ StudyResult run_study(const StudyDefinition& study, const ParallelFor& parallel_
     const PointSetup& s = *setups[static_cast<std::size_t>(j)];
     const int counted_steps = s.study_case.samples_per_run - s.study_case.warmup_samples;
     Ensemble& ensemble = ensembles[static_cast<std::size_t>(task)];
-    ensemble.assign(static_cast<std::size_t>(counted_steps) * kBankEstimatorCount * 3, {});
+    ensemble.assign(static_cast<std::size_t>(counted_steps) * estimator_count(s.study_case) * 3, {});
     std::unique_ptr<EstimatorBank> bank;
+    Variants variants;
     for (int r = b * block_runs; r < std::min(runs, (b + 1) * block_runs); ++r) {
       RunAccum& acc = accums[static_cast<std::size_t>(j) * static_cast<std::size_t>(runs) +
                              static_cast<std::size_t>(r)];
       try {
-        if (!bank) bank = make_bank(s);
-        run_one(s, derive_seed(s.seed, kStreamRun, static_cast<std::uint64_t>(r)), acc, ensemble, *bank);
+        if (!bank) {
+          bank = make_bank(s);
+          variants = make_variants(s);
+        }
+        run_one(s, derive_seed(s.seed, kStreamRun, static_cast<std::uint64_t>(r)), acc, ensemble, *bank,
+                variants);
       } catch (const std::exception& e) {
         acc.error = e.what();
       }
@@ -635,6 +965,7 @@ StudyResult run_study(const StudyDefinition& study, const ParallelFor& parallel_
   result.parameter = study.sweep.parameter;
   result.runs = runs;
   result.seed = study.seed;
+  result.variants = study.base.variants;
   for (int j = 0; j < points; ++j) {
     const PointSetup& s = *setups[static_cast<std::size_t>(j)];
     const StudyCase& c = s.study_case;
@@ -645,22 +976,19 @@ StudyResult run_study(const StudyDefinition& study, const ParallelFor& parallel_
                                           : c.noise_spec.diag_spread;
     pt.correlation = c.noise_spec.R_m2ps4 ? std::numeric_limits<double>::quiet_NaN()
                                           : c.noise_spec.correlation;
-    pt.r_norm_m2ps4 = Eigen::SelfAdjointEigenSolver<MatNN>(s.R, Eigen::EigenvaluesOnly)
-                          .eigenvalues()
-                          .maxCoeff();
-    pt.d_norm_m2ps4 = Eigen::SelfAdjointEigenSolver<Mat3>(c.D, Eigen::EigenvaluesOnly)
-                          .eigenvalues()
-                          .maxCoeff();
+    pt.r_norm_m2ps4 = largest_eigenvalue(s.R);
+    pt.d_norm_m2ps4 = largest_eigenvalue(c.D);
+    pt.kalman_d_norm_m2ps4 = largest_eigenvalue(bank_kalman_D(c));
     const auto first = static_cast<std::size_t>(j) * static_cast<std::size_t>(runs);
+    const std::span<const RunAccum> point_accums(accums.data() + first, static_cast<std::size_t>(runs));
     for (int r = 0; r < runs; ++r) {
-      const RunAccum& a = accums[first + static_cast<std::size_t>(r)];
+      const RunAccum& a = point_accums[static_cast<std::size_t>(r)];
       if (!a.error.empty()) {
         throw std::runtime_error("study \"" + study.name + "\", point " + pt.label + ", run " +
                                  std::to_string(r) + ": " + a.error);
       }
     }
     // The ensemble at every counted time step: the blocks' accumulators combined in order.
-    const int counted_steps = c.samples_per_run - c.warmup_samples;
     Ensemble ensemble = std::move(ensembles[static_cast<std::size_t>(j) * static_cast<std::size_t>(blocks)]);
     for (int b = 1; b < blocks; ++b) {
       const Ensemble& other = ensembles[static_cast<std::size_t>(j) * static_cast<std::size_t>(blocks) +
@@ -668,92 +996,17 @@ StudyResult run_study(const StudyDefinition& study, const ParallelFor& parallel_
       for (std::size_t i = 0; i < ensemble.size(); ++i) combine(ensemble[i], other[i]);
     }
     for (std::size_t e = 0; e < kBankEstimatorCount; ++e) {
-      EstimatorStats& st = pt.estimators[e];
-      st.name = kEstimatorNames[e];
-      double variance_sum = 0.0;
-      double systematic_sq = 0.0;
-      Vec3 bias = Vec3::Zero();
-      for (std::size_t a = 0; a < 3; ++a) {
-        RunAccum::Axis total;
-        RunAccum::Axis run_means;  // Welford over the runs' means, for the bias's SE
-        for (int r = 0; r < runs; ++r) {
-          const RunAccum::Axis& ra = accums[first + static_cast<std::size_t>(r)].est[e].axis[a];
-          combine(total, ra);
-          if (ra.n > 0) welford(run_means, ra.mean);
-        }
-        RunAccum::Axis run_variances;
-        for (int r = 0; r < runs; ++r) {
-          const RunAccum::Axis& ra = accums[first + static_cast<std::size_t>(r)].est[e].axis[a];
-          if (ra.n > 1) welford(run_variances, ra.m2 / static_cast<double>(ra.n - 1));
-        }
-        // Across runs at each time step: the within-step variance pooled over the steps, and
-        // the squared ensemble mean with its expected noise part (variance / runs) taken off.
-        double m2_within = 0.0;
-        std::int64_t dof = 0;
-        for (int k = 0; k < counted_steps; ++k) {
-          const RunAccum::Axis& ek = ensemble[ensemble_index(k, e, a)];
-          if (ek.n < 2) continue;
-          m2_within += ek.m2;
-          dof += ek.n - 1;
-        }
-        const double var_within = dof > 0 ? m2_within / static_cast<double>(dof)
-                                           : std::numeric_limits<double>::quiet_NaN();
-        double sys_sum = 0.0;
-        std::int64_t sys_n = 0;
-        for (int k = 0; k < counted_steps; ++k) {
-          const RunAccum::Axis& ek = ensemble[ensemble_index(k, e, a)];
-          if (ek.n < 2) continue;
-          sys_sum += static_cast<double>(ek.n) * (ek.mean * ek.mean - var_within / static_cast<double>(ek.n));
-          sys_n += ek.n;
-        }
-        AxisStats& as = st.axis[a];
-        as.variance_se_m2ps4 = standard_error(run_variances);
-        as.bias_mps2 = total.mean;
-        as.variance_m2ps4 = var_within;
-        as.systematic_rms_mps2 = sys_n > 0 ? std::sqrt(std::max(0.0, sys_sum / static_cast<double>(sys_n)))
-                                           : std::numeric_limits<double>::quiet_NaN();
-        systematic_sq += as.systematic_rms_mps2 * as.systematic_rms_mps2;
-        as.bias_se_mps2 = standard_error(run_means);
-        const double pooled = total.n > 1 ? total.m2 / static_cast<double>(total.n - 1) : 0.0;
-        as.rms_mps2 = std::sqrt(as.bias_mps2 * as.bias_mps2 + pooled);
-        variance_sum += as.variance_m2ps4;
-        bias(static_cast<Eigen::Index>(a)) = as.bias_mps2;
-        st.samples = total.n;
-      }
-      st.mean_variance_m2ps4 = variance_sum / 3.0;
-      st.bias_norm_mps2 = bias.norm();
-      st.systematic_rms_mps2 = std::sqrt(systematic_sq);
-      for (int r = 0; r < runs; ++r) st.invalid_samples += accums[first + static_cast<std::size_t>(r)].est[e].invalid;
-      for (std::size_t h = 0; h < c.input.harmonics.size(); ++h) {
-        const HarmonicInput& hi = c.input.harmonics[h];
-        Mat3 A = Mat3::Zero();
-        Vec3 b = Vec3::Zero();
-        for (int r = 0; r < runs; ++r) {
-          const RunAccum::Fit& f = accums[first + static_cast<std::size_t>(r)].est[e].fits[h];
-          A += f.A;
-          b += f.b;
-        }
-        HarmonicResponse resp;
-        resp.axis = hi.axis;
-        resp.frequency_hz = hi.frequency_hz;
-        const Vec3 coef = A.ldlt().solve(b);
-        const double amplitude = std::hypot(coef(1), coef(2));
-        resp.gain = std::abs(hi.amplitude_mps2) > 0.0 ? amplitude / std::abs(hi.amplitude_mps2)
-                                                      : std::numeric_limits<double>::quiet_NaN();
-        // sin(ωt + θ) = sin ωt·cos θ + cos ωt·sin θ: the fitted phase is atan2(q, p).
-        double delay = hi.phase_rad - std::atan2(coef(2), coef(1));
-        if (hi.amplitude_mps2 < 0.0) delay += kPi;
-        delay = std::remainder(delay, 2.0 * kPi);
-        resp.lag_s = delay / (2.0 * kPi * hi.frequency_hz);
-        st.harmonics.push_back(resp);
-      }
+      pt.estimators[e] = reduce_estimator(s, point_accums, ensemble, e, kEstimatorNames[e]);
     }
+    for (std::size_t v = 0; v < c.variants.size(); ++v) {
+      pt.variants.push_back(reduce_estimator(s, point_accums, ensemble, kBankEstimatorCount + v,
+                                             c.variants[v].name));
+    }
+    // Ratios to least squares at the same point, the ratio's SE from the per-run ratios.
     const EstimatorStats& ls = pt.estimators[slot(BankEstimator::kLeastSquares)];
-    for (std::size_t e = 0; e < kBankEstimatorCount; ++e) {
-      EstimatorStats& st = pt.estimators[e];
+    const auto ratios_to_ls = [&](EstimatorStats& st, std::size_t e) {
       RunAccum::Axis ratios;
-      for (int r = 0; r < runs; ++r) {
-        const RunAccum& a = accums[first + static_cast<std::size_t>(r)];
+      for (const RunAccum& a : point_accums) {
         const double ratio = run_mean_variance(a, e) /
                              run_mean_variance(a, slot(BankEstimator::kLeastSquares));
         if (std::isfinite(ratio)) welford(ratios, ratio);
@@ -762,12 +1015,14 @@ StudyResult run_study(const StudyDefinition& study, const ParallelFor& parallel_
       st.variance_ratio_to_ls = st.mean_variance_m2ps4 / ls.mean_variance_m2ps4;
       st.bias_ratio_to_ls = ls.bias_norm_mps2 > 0.0 ? st.bias_norm_mps2 / ls.bias_norm_mps2
                                                      : std::numeric_limits<double>::infinity();
-    }
+    };
+    for (std::size_t e = 0; e < kBankEstimatorCount; ++e) ratios_to_ls(pt.estimators[e], e);
+    for (std::size_t v = 0; v < pt.variants.size(); ++v) ratios_to_ls(pt.variants[v], kBankEstimatorCount + v);
+    pt.kalman_prediction = predict_kalman(s);
 
     FdiStats& fd = pt.fdi;
     double delay_sum = 0.0;
-    for (int r = 0; r < runs; ++r) {
-      const RunAccum& a = accums[first + static_cast<std::size_t>(r)];
+    for (const RunAccum& a : point_accums) {
       fd.samples += c.samples_per_run;
       fd.alarms += a.alarms;
       fd.false_alarms += a.false_alarms;

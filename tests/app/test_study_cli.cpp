@@ -40,9 +40,10 @@ TEST(StudyCli, ListNamesEveryBuiltInStudyOneALine) {
   const RunResult r = run("study --list");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto ls = lines(r.out);
-  ASSERT_EQ(ls.size(), 5U) << r.out;
-  const char* names[] = {"ml-vs-ls", "kalman-d", "kalman-lag", "nn-bias", "r-norm"};
-  for (std::size_t i = 0; i < 5; ++i) {
+  ASSERT_EQ(ls.size(), 8U) << r.out;
+  const char* names[] = {"ml-vs-ls", "kalman-d",       "kalman-lag",     "nn-bias",
+                         "r-norm",   "kalman-d-range", "ml-correlation", "kalman-r-lag"};
+  for (std::size_t i = 0; i < 8; ++i) {
     EXPECT_EQ(ls[i].rfind(names[i], 0), 0U) << ls[i];
     EXPECT_GT(ls[i].size(), std::string(names[i]).size() + 10) << "no title on: " << ls[i];
   }
@@ -82,6 +83,67 @@ TEST(StudyCli, ABuiltInStudyWritesTheReportTablesAndPlots) {
   for (const auto& entry : fs::directory_iterator(out)) {
     EXPECT_NE(entry.path().extension(), ".tmp") << "a temporary file was left: " << entry.path();
   }
+}
+
+TEST(StudyCli, AStepAndAHarmonicInputGiveStepTimesAndTheKalmanFiltersClosedForm) {
+  const fs::path out = fs::path(testing::TempDir()) / "study_cli_rlag";
+  fs::remove_all(out);
+  const RunResult r = run("study kalman-r-lag --runs 3 --out '" + out.string() + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  // 5 norms × 6 estimators, one step each.
+  const auto steps = lines(read_file(out / "steps.csv"));
+  ASSERT_EQ(steps.size(), 1U + 5 * 6);
+  EXPECT_EQ(steps[0], "point,x,label,estimator,axis,t_step_s,step_mps2,response_time_s,response_time_se_s");
+  EXPECT_EQ(steps[2].rfind("0,1e-06,1e-06,least-squares,y,5,1,0,", 0), 0U) << steps[2];
+  // 5 norms × 3 axes; the harmonic is on x, the step on y.
+  const auto theory = lines(read_file(out / "kalman-theory.csv"));
+  ASSERT_EQ(theory.size(), 1U + 5 * 3);
+  EXPECT_EQ(theory[1].rfind("0,1e-06,1e-06,x,", 0), 0U) << theory[1];
+  EXPECT_EQ(theory[1].back(), ',') << "no step on x: " << theory[1];
+  EXPECT_NE(lines(read_file(out / "harmonics.csv"))[0].find(",gain_se,lag_se_s"), std::string::npos);
+  const std::string md = read_file(out / "report.md");
+  EXPECT_NE(md.find("### The Kalman filter against its closed-form steady state"), std::string::npos);
+  EXPECT_NE(md.find("### Response to the step input"), std::string::npos);
+  EXPECT_NE(md.find("The Kalman filter's inertia grows with large R."), std::string::npos);
+  for (const char* png : {"step-response.png", "kalman-theory.png", "lag.png"}) {
+    EXPECT_EQ(read_file(out / png).substr(1, 3), "PNG") << png;
+  }
+}
+
+TEST(StudyCli, VariantsGetRowsOfTheirOwnAndTheKalmanVariantsAPlot) {
+  const fs::path out = fs::path(testing::TempDir()) / "study_cli_drange";
+  fs::remove_all(out);
+  const RunResult r = run("study kalman-d-range --runs 2 --out '" + out.string() + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  // 13 truths × (6 bank estimators + 4 fixed-D filters).
+  const auto summary = lines(read_file(out / "summary.csv"));
+  ASSERT_EQ(summary.size(), 1U + 13 * 10);
+  EXPECT_NE(summary[0].find(",mse_m2ps4"), std::string::npos) << summary[0];
+  EXPECT_EQ(summary[7].rfind("0,1e-08,1e-08,kalman(d=1e-06),", 0), 0U) << summary[7];
+  EXPECT_EQ(summary[10].rfind("0,1e-08,1e-08,kalman(d=8e-04),", 0), 0U) << summary[10];
+  const std::string md = read_file(out / "report.md");
+  EXPECT_NE(md.find("| variants beside the bank | kalman(d=1e-06), kalman(d=1e-05)"), std::string::npos);
+  EXPECT_NE(md.find("bound D's norm rather than chase its true value"), std::string::npos);
+  for (const char* png : {"kalman-mse.png", "kalman-mse-ratio.png"}) {
+    EXPECT_EQ(read_file(out / png).substr(1, 3), "PNG") << png;
+  }
+}
+
+TEST(StudyCli, ABadVariantIsRefusedWithItsLineAndField) {
+  const fs::path bad = fs::path(testing::TempDir()) / "bad-variant.toml";
+  std::ofstream(bad) << "name = \"b\"\nblock = \"n4-octa\"\n[[variant]]\nestimator = \"kalman\"\nd = -1\n";
+  RunResult r = run("study '" + bad.string() + "' --out /tmp/x");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find(bad.string() + ":5: variant[0].d: -1 must be > 0"), std::string::npos) << r.err;
+  std::ofstream(bad) << "name = \"b\"\nblock = \"n4-octa\"\n[[variant]]\nestimator = \"max-likelihood\"\n";
+  r = run("study '" + bad.string() + "' --out /tmp/x");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("variant[0].r: give r = \"diagonal\""), std::string::npos) << r.err;
+  std::ofstream(bad) << "name = \"b\"\nblock = \"n4-octa\"\n[[variant]]\nestimator = \"max-likelihood\"\n"
+                        "r = \"diagonal\"\nname = \"kalman\"\n";
+  r = run("study '" + bad.string() + "' --out /tmp/x");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("variant[0] name = kalman is a bank estimator's"), std::string::npos) << r.err;
 }
 
 TEST(StudyCli, ThreadCountDoesNotChangeTheTables) {

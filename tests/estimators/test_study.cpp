@@ -6,15 +6,19 @@
 // seeds are fixed; the bounds are what make the expectations honest).
 
 #include <cmath>
+#include <complex>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
 
 #include "redlab/estimators/block.hpp"
+#include "redlab/estimators/kalman.hpp"
 #include "redlab/estimators/shaping_filter.hpp"
 #include "redlab/estimators/study.hpp"
+#include "redlab/estimators/study_theory.hpp"
 
 namespace redlab::estimators {
 namespace {
@@ -291,6 +295,258 @@ TEST(Study, TheNumbersDoNotDependOnHowTheRunsAreScheduled) {
                   b.points[j].estimators[e].axis[ax].variance_m2ps4);
       }
     }
+  }
+}
+
+TEST(Study, DiagonalOnlyMlHasTheCovarianceOfLeastSquaresWithTheWrongWeights) {
+  StudyDefinition s = base_study("n6-cone", 0.01);
+  s.base.noise_spec.diag_spread = 16.0;
+  s.base.noise_spec.correlation = 0.6;
+  EstimatorVariant diag{.kind = VariantKind::kDiagonalMl, .name = "", .kalman_D = Mat3::Zero(), .kalman_closure = false};
+  diag.name = default_variant_name(diag);
+  s.base.variants = {diag};
+  const StudyResult r = run_study(s);
+  ASSERT_EQ(r.points[0].variants.size(), 1U);
+  EXPECT_EQ(r.points[0].variants[0].name, "max-likelihood(diagonal)");
+  const Eigen::MatrixXd N = s.base.block.N();
+  const Eigen::MatrixXd R = channel_covariance(s.base.noise_spec, 6);
+  // f̂ = (NᵀWN)⁻¹NᵀW·y has covariance (NᵀWN)⁻¹NᵀW·R·WN(NᵀWN)⁻¹: W = I is LS, W = R⁻¹ the full
+  // ML, W = diag(R)⁻¹ the ML that ignores the correlation.
+  const auto sandwich = [&](const Eigen::MatrixXd& W) {
+    const Eigen::MatrixXd G = (N.transpose() * W * N).ldlt().solve(N.transpose() * W);
+    return mean_variance(G, R);
+  };
+  const double v_ls = sandwich(Eigen::MatrixXd::Identity(6, 6));
+  const double v_ml = sandwich(R.inverse());
+  const Eigen::MatrixXd W_diag = R.diagonal().cwiseInverse().asDiagonal();
+  const double v_diag = sandwich(W_diag);
+  // The three differ by far more than the tolerance below, so the check tells them apart.
+  ASSERT_GT(std::abs(v_diag / v_ls - 1.0), 0.2);
+  ASSERT_GT(std::abs(v_diag / v_ml - 1.0), 0.2);
+  // Independent readings: each axis's sample variance from `counted` errors has relative SE
+  // √(2/n), as in the LS/ML test above; 5 SE.
+  const double tol = 5.0 * std::sqrt(2.0 / counted(s));
+  const StudyPoint& p = r.points[0];
+  EXPECT_NEAR(p.variants[0].mean_variance_m2ps4 / v_diag, 1.0, tol);
+  EXPECT_NEAR(stats(p, BankEstimator::kLeastSquares).mean_variance_m2ps4 / v_ls, 1.0, tol);
+  EXPECT_NEAR(stats(p, BankEstimator::kMaxLikelihood).mean_variance_m2ps4 / v_ml, 1.0, tol);
+  // The ratio to LS shares each run's noise; its SE (from the per-run ratios) is what the
+  // comparison with the closed-form ratio must respect, 5 of them.
+  EXPECT_NEAR(p.variants[0].variance_ratio_to_ls, v_diag / v_ls, 5.0 * p.variants[0].variance_ratio_se);
+  EXPECT_GT(p.variants[0].variance_ratio_se, 0.0);
+}
+
+/// Scalar steady state of the random-walk filter (see scalar_steady_state) and its predicted
+/// gain p⁻ (before the update).
+double scalar_prior(double d, double r) { return (d + std::sqrt(d * d + 4.0 * d * r)) / 2.0; }
+
+/// x̂ₖ = x̂ₖ₋₁ + k(yₖ − x̂ₖ₋₁) at ω rad per sample: H = k / (1 − (1 − k)e^(−iω)).
+std::complex<double> scalar_response(double k, double w) {
+  return k / (1.0 - (1.0 - k) * std::exp(std::complex<double>(0.0, -w)));
+}
+
+/// Response time of the scalar filter to a step: the rule on (1 − k)^(j+1), computed here
+/// from the rule's own statement.
+double scalar_step_time(double k, double dt) {
+  double before = 1.0;
+  for (int j = 0; j < 100000; ++j) {
+    const double now = std::pow(1.0 - k, j + 1);
+    if (now <= 0.1) return j == 0 ? 0.0 : (j - 1 + (before - 0.1) / (before - now)) * dt;
+    before = now;
+  }
+  return std::nan("");
+}
+
+TEST(StudyTheory, StepResponseTimeInterpolatesTheTenPercentCrossing) {
+  const std::vector<double> halving{0.5, 0.25, 0.125, 0.0625};
+  int j = -2;
+  // Crossing between the 3rd and 4th samples: 2 + (0.125 − 0.1)/(0.125 − 0.0625) samples.
+  EXPECT_NEAR(step_response_time(halving, 0.01, &j), (2.0 + 0.4) * 0.01, 1e-15);
+  EXPECT_EQ(j, 3);
+  EXPECT_EQ(step_response_time(std::vector<double>{0.05, 0.0}, 0.01, &j), 0.0);
+  EXPECT_EQ(j, 0);
+  EXPECT_TRUE(std::isnan(step_response_time(std::vector<double>{0.5, 0.3}, 0.01, &j)));
+  EXPECT_EQ(j, -1);
+}
+
+TEST(StudyTheory, KalmanSteadyStateIsTheScalarRiccatiSolutionOnADecoupledBlock) {
+  const Block block = make_preset("n4-octa");
+  const MatN3 N = block.N();
+  const double dt = 0.01;
+  for (const double sigma : {0.001, 0.01, 0.1}) {
+    for (const double d : {1e-8, 2.8e-5, 1e-2}) {
+      const MatNN R = MatNN::Identity(8, 8) * sigma * sigma;
+      const KalmanSteadyState ss = kalman_steady_state(N, R, d * Mat3::Identity());
+      // NᵀR⁻¹N = (8/(3σ²))·I: three scalar filters of measurement variance r = 3σ²/8.
+      const double r = 3.0 * sigma * sigma / 8.0;
+      const double pm = scalar_prior(d, r);
+      const double k = pm / (pm + r);
+      const std::string at = "σ = " + std::to_string(sigma) + ", d = " + std::to_string(d);
+      EXPECT_LT((ss.P_prior_inB - pm * Mat3::Identity()).norm(), 1e-9 * pm) << at;
+      EXPECT_LT((ss.P_inB - (1.0 - k) * pm * Mat3::Identity()).norm(), 1e-9 * pm) << at;
+      EXPECT_LT((ss.KM - k * Mat3::Identity()).norm(), 1e-9) << at;
+      EXPECT_LT(ss.iterations, 64) << at;
+      EXPECT_NEAR(steady_state_low_frequency_lag(ss, dt)(1), (1.0 - k) / k * dt, 1e-9 * (1.0 - k) / k * dt) << at;
+      for (const double f : {0.5, 5.0, 40.0}) {
+        const std::complex<double> H = scalar_response(k, 2.0 * kPi * f * dt);
+        const HarmonicResponse h = steady_state_harmonic(ss, 0, f, dt);
+        EXPECT_NEAR(h.gain, std::abs(H), 1e-9) << at << ", " << f << " Hz";
+        EXPECT_NEAR(h.lag_s, -std::arg(H) / (2.0 * kPi * f), 1e-9 / f) << at << ", " << f << " Hz";
+      }
+      EXPECT_NEAR(steady_state_step_response_time(ss, 2, dt, 100000), scalar_step_time(k, dt), 1e-9) << at;
+    }
+  }
+  EXPECT_THROW(kalman_steady_state(N, MatNN::Identity(8, 8), Mat3::Zero()), std::invalid_argument);
+}
+
+TEST(StudyTheory, KalmanSteadyStateIsWhereTheFilterItselfSettlesOnACoupledBlock) {
+  // Unequal, correlated channels and an anisotropic D: nothing decouples, so the check is the
+  // filter of kalman.hpp run until its covariance stops changing (P ← (I + (P + D)H)⁻¹(P + D)
+  // contracts by (1 − k)² a step; 20 000 steps at k ≥ 0.05 leave nothing of the start).
+  const Block block = make_preset("n6-cone");
+  ChannelNoiseSpec spec;
+  spec.diag_spread = 4.0;
+  spec.correlation = 0.3;
+  const MatNN R = channel_covariance(spec, 6);
+  Mat3 D = Mat3::Zero();
+  D.diagonal() << 1e-6, 1e-5, 1e-4;
+  D(0, 1) = D(1, 0) = 2e-7;
+  const KalmanSteadyState ss = kalman_steady_state(block.N(), R, D);
+  const Mat3 H = block.N().transpose() * R.llt().solve(block.N());
+  const Mat3 P_next = (Mat3::Identity() + ss.P_prior_inB * H).partialPivLu().solve(ss.P_prior_inB) + D;
+  EXPECT_LT((P_next - ss.P_prior_inB).norm(), 1e-12 * ss.P_prior_inB.norm());
+
+  KalmanOptions options;
+  options.D_inB = D;
+  Kalman kf(block, ChannelNoise::correlated(R), options);
+  const Measurement m{block.N() * Vec3(0.0, 0.0, kGravity), block.all_channels()};
+  Estimate out;
+  for (int k = 0; k < 20000; ++k) ASSERT_EQ(kf.update(m, 0.01, out), Status::kOk);
+  EXPECT_LT((kf.P_inB() - ss.P_inB).norm(), 1e-9 * ss.P_inB.norm());
+  EXPECT_LT((kf.gain() - ss.K).norm(), 1e-9 * ss.K.norm());
+}
+
+TEST(Study, KalmanLagAndStepResponseOverRNormMatchTheScalarSteadyState) {
+  StudyDefinition s = base_study("n4-octa", 0.01);
+  s.base.samples_per_run = 800;
+  s.base.warmup_samples = 100;
+  const double d = 2.8e-5;
+  s.base.kalman_D = d * Mat3::Identity();
+  s.base.input.harmonics.push_back({.axis = 0, .amplitude_mps2 = 1.0, .frequency_hz = 1.0, .phase_rad = 0.0});
+  s.base.input.piecewise = PiecewiseInput{.t_s = {0.0, 4.0}, .f_inB = {Vec3::Zero(), Vec3(0.0, 1.0, 0.0)}, .linear = false};
+  s.sweep.parameter = SweepParameter::kRNorm;
+  s.sweep.values = {1e-4, 1e-2};
+  const StudyResult r = run_study(s);
+  const double dt = 1.0 / s.base.rate_hz;
+  const double n = counted(s);
+  for (std::size_t j = 0; j < 2; ++j) {
+    const StudyPoint& p = r.points[j];
+    const double rr = 3.0 * s.sweep.values[j] / 8.0;  // R = ‖R‖·I on n4-octa
+    const double pm = scalar_prior(d, rr);
+    const double k = pm / (pm + rr);
+    const double w = 2.0 * kPi * 1.0 * dt;
+    const std::complex<double> H = scalar_response(k, w);
+    const EstimatorStats& kf = stats(p, BankEstimator::kKalman);
+    const EstimatorStats& ls = stats(p, BankEstimator::kLeastSquares);
+
+    // The closed form the report quotes is the scalar one.
+    ASSERT_TRUE(p.kalman_prediction.has_value());
+    EXPECT_NEAR(p.kalman_prediction->steady_gain(0), k, 1e-9);
+    EXPECT_NEAR(p.kalman_prediction->harmonics.at(0).lag_s, -std::arg(H) / w * dt, 1e-9);
+    EXPECT_NEAR(p.kalman_prediction->steps.at(0).response_time_s, scalar_step_time(k, dt), 1e-9);
+
+    // The fitted phase: the filter's error is AR(1), innovation k²r, with spectral density
+    // S(ω) = k²r/|1 − (1 − k)e^(−iω)|² per sample at the fit's frequency; a sinusoid fitted to n
+    // samples then has amplitude SE √(2S/n), phase SE that over |H|·amplitude. 5 SE.
+    const double S = k * k * rr / std::norm(1.0 - (1.0 - k) * std::exp(std::complex<double>(0.0, -w)));
+    const double lag_se = std::sqrt(2.0 * S / n) / std::abs(H) / (2.0 * kPi * 1.0);
+    const HarmonicResponse& h = kf.harmonics.at(0);
+    EXPECT_NEAR(h.lag_s, -std::arg(H) / w * dt, 5.0 * lag_se) << p.label;
+    EXPECT_NEAR(h.gain, std::abs(H), 5.0 * lag_se * 2.0 * kPi) << p.label;
+    // The engine's SE, from the run-by-run fits, is that SE within the scatter of an SE from 20
+    // runs (±16 % at 1 SE) and the approximation of the formula: a factor 2 either way.
+    EXPECT_GT(h.lag_se_s, 0.5 * lag_se) << p.label;
+    EXPECT_LT(h.lag_se_s, 2.0 * lag_se) << p.label;
+    EXPECT_NEAR(ls.harmonics.at(0).lag_s, 0.0, 5.0 * std::sqrt(2.0 * rr / n) / (2.0 * kPi));
+
+    // The step on y at 4 s: the ensemble mean of 20 runs has noise σ_e/√runs, σ_e² = kr/(2 − k);
+    // at the crossing it moves by remaining[j−1] − remaining[j] ≈ k·0.1 of the step a sample,
+    // so the time's SE is about dt·(σ_e/√runs)/(step·k·0.1). 5 SE, plus 1e-9 s where it is ~0.
+    ASSERT_EQ(kf.steps.size(), 1U);
+    const StepResponse& st = kf.steps[0];
+    EXPECT_EQ(st.axis, 1);
+    EXPECT_EQ(st.t_step_s, 4.0);
+    EXPECT_EQ(st.step_mps2, 1.0);
+    const double t_se = dt * std::sqrt(k * rr / (2.0 - k) / s.runs) / (k * 0.1);
+    EXPECT_NEAR(st.response_time_s, scalar_step_time(k, dt), 5.0 * t_se + 1e-9) << p.label;
+    EXPECT_EQ(ls.steps.at(0).response_time_s, 0.0) << "least squares sees the step at once";
+  }
+  // The inertia: k falls as ‖R‖ grows, so the lag and the response time grow.
+  EXPECT_GT(stats(r.points[1], BankEstimator::kKalman).harmonics[0].lag_s,
+            5.0 * stats(r.points[0], BankEstimator::kKalman).harmonics[0].lag_s);
+}
+
+TEST(Study, KalmanVariantsWithAFixedDHaveTheMismatchedFiltersError) {
+  StudyDefinition s = base_study("n4-octa", 0.01);
+  s.runs = 30;
+  s.base.samples_per_run = 1500;
+  s.base.warmup_samples = 200;
+  const double d_true = 1e-5;
+  s.base.D = d_true * Mat3::Identity();  // the bank's filter gets the truth's D
+  for (const double d : {1e-6, 1e-4}) {
+    EstimatorVariant v{.kind = VariantKind::kKalman, .name = "", .kalman_D = d * Mat3::Identity(), .kalman_closure = false};
+    v.name = default_variant_name(v);
+    s.base.variants.push_back(v);
+  }
+  const StudyResult r = run_study(s);
+  const StudyPoint& p = r.points[0];
+  ASSERT_EQ(p.variants.size(), 2U);
+  EXPECT_EQ(p.variants[0].name, "kalman(d=1e-06)");
+  EXPECT_EQ(p.kalman_d_norm_m2ps4, d_true);
+  const double rr = 3.0 * 1e-4 / 8.0;
+  const auto check = [&](const EstimatorStats& e, double d_filter) {
+    const double pm = scalar_prior(d_filter, rr);
+    const double k = pm / (pm + rr);
+    // e_k = (1 − k)(e_{k−1} − w_k) + k·v_k: V = ((1 − k)²d_true + k²r)/(k(2 − k)); it is p
+    // when the filter's d is the truth's.
+    const double V = ((1.0 - k) * (1.0 - k) * d_true + k * k * rr) / (k * (2.0 - k));
+    // An AR(1) error of coefficient a = 1 − k: its sample variance has the SE of
+    // n(1 − a²)/(1 + a²) independent values. 5 SE.
+    const double a = 1.0 - k;
+    const double n_eff = counted(s) * (1.0 - a * a) / (1.0 + a * a);
+    EXPECT_NEAR(e.mean_variance_m2ps4 / V, 1.0, 5.0 * std::sqrt(2.0 / n_eff)) << e.name;
+    // A random walk is no deterministic input: nothing systematic beyond noise, so the mean
+    // square error is the variance, and the runs' mean square errors average to it (they differ
+    // only by the clamp of the systematic part at 0: at most variance/runs).
+    EXPECT_NEAR(e.mse_m2ps4 / e.mean_variance_m2ps4, 1.0, 3.0 / s.runs) << e.name;
+    ASSERT_EQ(e.run_mse_m2ps4.size(), static_cast<std::size_t>(s.runs));
+    double mean = 0.0;
+    for (const double x : e.run_mse_m2ps4) mean += x / s.runs;
+    EXPECT_NEAR(mean / e.mse_m2ps4, 1.0, 1.0 / s.runs) << e.name;
+  };
+  check(stats(p, BankEstimator::kKalman), d_true);
+  check(p.variants[0], 1e-6);
+  check(p.variants[1], 1e-4);
+}
+
+TEST(Study, VariantsAreValidatedByName) {
+  StudyDefinition s = base_study("n4-octa", 0.01);
+  s.base.variants = {{.kind = VariantKind::kDiagonalMl, .name = "least-squares", .kalman_D = Mat3::Zero(), .kalman_closure = false}};
+  try {
+    validate(s);
+    ADD_FAILURE() << "a variant named like a bank estimator was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("variant[0] name = least-squares"), std::string::npos) << e.what();
+  }
+  s.base.variants = {{.kind = VariantKind::kKalman, .name = "k", .kalman_D = Mat3::Identity(), .kalman_closure = false},
+                     {.kind = VariantKind::kKalman, .name = "k", .kalman_D = Mat3::Identity(), .kalman_closure = false}};
+  EXPECT_THROW(validate(s), std::invalid_argument);
+  s.base.variants = {{.kind = VariantKind::kKalman, .name = "k", .kalman_D = -Mat3::Identity(), .kalman_closure = false}};
+  try {
+    validate(s);
+    ADD_FAILURE() << "a negative D was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("positive semidefinite"), std::string::npos) << e.what();
   }
 }
 

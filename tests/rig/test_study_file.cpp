@@ -29,7 +29,7 @@ std::string error_of(const std::string& text) {
 const std::string kMinimal = "name = \"t\"\nblock = \"n4-octa\"\n";
 
 TEST(StudyFile, EveryBuiltInStudyParsesValidatesAndNamesItself) {
-  ASSERT_EQ(builtin_studies().size(), 5U);
+  ASSERT_EQ(builtin_studies().size(), 8U);
   for (const BuiltinStudy& b : builtin_studies()) {
     const estimators::StudyDefinition s = resolve_study(b.name);
     EXPECT_EQ(s.name, b.name);

@@ -441,6 +441,44 @@ void read_rest(const Reader& r, const toml::table& doc, estimators::StudyCase& c
   }
 }
 
+/// [[variant]] tables: estimators run beside the bank.
+void read_variants(const Reader& r, const toml::table& doc, estimators::StudyCase& c) {
+  const toml::array* vs = r.array(doc, "variant", "");
+  if (vs == nullptr) return;
+  for (std::size_t i = 0; i < vs->size(); ++i) {
+    const std::string p = "variant[" + std::to_string(i) + "].";
+    const toml::table* t = (*vs)[i].as_table();
+    if (t == nullptr) r.fail(&(*vs)[i], p, "expected a table [[variant]]");
+    const toml::node* kind = t->get("estimator");
+    if (kind == nullptr) r.fail(t, p + "estimator", "missing; give \"kalman\" or \"max-likelihood\"");
+    const std::string name = r.text(*kind, p + "estimator");
+    estimators::EstimatorVariant v;
+    if (name == "kalman") {
+      r.only_keys(*t, {"estimator", "name", "d", "closure"}, p);
+      const toml::node* d = t->get("d");
+      if (d == nullptr) r.fail(t, p + "d", "missing; give the filter's D = d·I ((m/s²)² per step)");
+      const double value = r.number(*d, p + "d");
+      if (!(value > 0.0)) r.fail(d, p + "d", Reader::shortest(value) + " must be > 0 ((m/s²)² per step)");
+      v.kind = estimators::VariantKind::kKalman;
+      v.kalman_D = value * Mat3::Identity();
+      v.kalman_closure = r.boolean(*t, "closure", p, false);
+    } else if (name == "max-likelihood") {
+      r.only_keys(*t, {"estimator", "name", "r"}, p);
+      const toml::node* rn = t->get("r");
+      if (rn == nullptr || r.text(*rn, p + "r") != "diagonal") {
+        r.fail(rn != nullptr ? rn : t, p + "r",
+               "give r = \"diagonal\": the variant weights by R's diagonal only (the bank's "
+               "max-likelihood already uses the full R)");
+      }
+      v.kind = estimators::VariantKind::kDiagonalMl;
+    } else {
+      r.fail(kind, p + "estimator", "'" + name + "' has no variant; give \"kalman\" or \"max-likelihood\"");
+    }
+    v.name = r.text(*t, "name", p, estimators::default_variant_name(v));
+    c.variants.push_back(std::move(v));
+  }
+}
+
 estimators::Sweep read_sweep(const Reader& r, const toml::table& doc, const estimators::Block& base_block) {
   estimators::Sweep sw;
   const toml::table* t = r.table(doc, "sweep", "");
@@ -516,7 +554,7 @@ estimators::StudyDefinition parse_study_toml(std::string_view text, const std::s
   const Reader r(source_name, base_dir);
   r.only_keys(doc, {"name", "title", "description", "runs", "seed", "claims", "block", "failed",
                     "simulation", "noise", "process_noise", "kalman", "input", "sensor_errors",
-                    "fault", "fdi", "neural_net", "sweep"},
+                    "fault", "fdi", "neural_net", "sweep", "variant"},
               "");
   const toml::node* block_node = doc.get("block");
   if (block_node == nullptr) r.fail(nullptr, "block", "missing; give block = \"n4-octa\" (a preset or a block file)");
@@ -550,6 +588,7 @@ estimators::StudyDefinition parse_study_toml(std::string_view text, const std::s
   read_noise(r, doc, s.base);
   read_input(r, doc, s.base);
   read_rest(r, doc, s.base);
+  read_variants(r, doc, s.base);
   s.sweep = read_sweep(r, doc, s.base.block);
   try {
     validate(s);

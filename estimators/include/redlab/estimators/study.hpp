@@ -37,7 +37,15 @@
 /// from the spread of the per-run variances. Ratios are to least squares at the same point.
 /// Needs at least 2 runs.
 /// For every harmonic input the estimate's response on its axis is fitted as c + p·sin + q·cos
-/// at the harmonic's frequency: gain = |p + iq| / amplitude, lag = phase delay / ω (s).
+/// at the harmonic's frequency: gain = |p + iq| / amplitude, lag = phase delay / ω (s); their
+/// standard errors come from the spread of the same fit made run by run.
+/// For every step of a held piecewise input inside the counted samples, the response time is
+/// read off the ensemble-mean estimate on the step's axis (step_response_time() below).
+/// Variants (EstimatorVariant) are further estimators run beside the bank on the same readings
+/// and working mask, reduced into the same statistics: a Kalman filter with a D of its own, or
+/// ML weighted by R's diagonal only. They do not feed the bank or the detector.
+/// Every estimator also keeps its per-run mean square error, so that two estimators can be
+/// compared run by run (their errors share the noise of every run).
 ///
 /// Determinism: run r of point j draws only from seeds derived from (seed, j, r); runs are
 /// reduced in run order. The numbers are therefore the same for any thread count and any
@@ -48,7 +56,9 @@
 #include <array>
 #include <cstdint>
 #include <functional>
+#include <limits>
 #include <optional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -124,6 +134,31 @@ struct ChannelNoiseSpec {
 /// range or R is not positive definite (an explicit R of the wrong size included).
 MatNN channel_covariance(const ChannelNoiseSpec& spec, int channel_count);
 
+/// What an estimator variant is.
+enum class VariantKind {
+  kKalman,      ///< the Kalman filter (8)-(9) with a process noise D of its own
+  kDiagonalMl,  ///< ML (6) that weights the channels by R's diagonal only: W = diag(R)⁻¹
+};
+
+/// An estimator run beside the bank on the same readings and the same working mask (after the
+/// detector's exclusions), reduced into the same statistics as the bank's six. The Kalman
+/// variant is the bank's filter (same model, same start) with `kalman_D` in place of the
+/// study's; the diagonal ML variant is what "ML" was in practice when only the channels'
+/// variances were measured: weighted least squares with weights 1/R_ii, whose error covariance
+/// under the true R is (NᵀWN)⁻¹NᵀWRWN(NᵀWN)⁻¹, W = diag(R)⁻¹.
+struct EstimatorVariant {
+  VariantKind kind{VariantKind::kKalman};
+  /// Id in tables and plots, e.g. "kalman(d=1e-06)" (default_variant_name()); unique in the
+  /// study and none of the bank's names.
+  std::string name;
+  Mat3 kalman_D = Mat3::Zero();  ///< kKalman: D ((m/s²)² per step), positive semidefinite
+  bool kalman_closure{false};    ///< kKalman: the input closure (9)
+};
+
+/// "kalman(d=1e-06)" for D = d·I ("kalman(D)" for another D, "+closure" when on);
+/// "max-likelihood(diagonal)".
+std::string default_variant_name(const EstimatorVariant& v);
+
 /// One fully specified point of a study.
 struct StudyCase {
   Block block;
@@ -145,12 +180,18 @@ struct StudyCase {
   /// The detector's isolations exclude sensors from the estimators (BankOptions::fdi_excludes).
   bool fdi_excludes{true};
   BankNetTraining net_training{};
+  /// Estimators run beside the bank (none by default).
+  std::vector<EstimatorVariant> variants;
 
   explicit StudyCase(Block b) : block(std::move(b)) {}
 };
 
 /// Smallest Kalman process noise the study gives the filter by default ((m/s²)² per step).
 inline constexpr double kMinKalmanProcessNoise_m2ps4 = 1e-8;
+
+/// The D the bank's Kalman filter runs with in case `c`: kalman_D, or the truth's D floored at
+/// kMinKalmanProcessNoise_m2ps4·I ((m/s²)² per step).
+Mat3 bank_kalman_D(const StudyCase& c);
 
 /// What a sweep varies.
 enum class SweepParameter {
@@ -196,7 +237,8 @@ struct StudyDefinition {
 
 /// Throws std::invalid_argument naming the field and the value (study "name": field = value)
 /// when the definition cannot run: sizes, ranges, a failed set that leaves the block
-/// unobservable, a fault on a failed sensor, sweep values out of range, and so on.
+/// unobservable, a fault on a failed sensor, sweep values out of range, a variant without a
+/// name or with a name already taken, a variant's D that is not positive semidefinite, and so on.
 void validate(const StudyDefinition& study);
 
 /// The case of sweep point `index` (the base case with the parameter applied).
@@ -222,10 +264,39 @@ struct HarmonicResponse {
   double frequency_hz{0.0};
   double gain{0.0};           ///< estimate amplitude / true amplitude (1)
   double lag_s{0.0};          ///< phase delay / ω (s); positive: the estimate lags
+  /// Standard errors of gain and lag_s, from the spread of the run-by-run fits (NaN when a
+  /// figure is a closed form, or with one run).
+  double gain_se{std::numeric_limits<double>::quiet_NaN()};
+  double lag_se_s{std::numeric_limits<double>::quiet_NaN()};
 };
 
+/// Response to one step of a held piecewise input, on the axis whose value jumps most.
+struct StepResponse {
+  int axis{0};
+  double t_step_s{0.0};       ///< time of the step (s)
+  double step_mps2{0.0};      ///< the jump on `axis` (m/s²)
+  /// Time from the first sample that carries the new value until the estimate is within 10 %
+  /// of the step of it (step_response_time(); s). NaN: not within 10 % before the next step or
+  /// the end of the run.
+  double response_time_s{0.0};
+  /// Its standard error (s): the ensemble mean's noise at the crossing over the slope there.
+  double response_time_se_s{std::numeric_limits<double>::quiet_NaN()};
+};
+
+/// The remaining fraction of a step below which a response counts as settled (1).
+inline constexpr double kStepSettledFraction = 0.1;
+
+/// The response-time rule shared by the runs and the closed form. `remaining[j]` is the part of
+/// the step still missing at the j-th sample carrying the new value (1 before the step, 0 when
+/// the estimate has it all): the time is 0 if remaining[0] ≤ kStepSettledFraction, otherwise
+/// (j − 1 + (remaining[j−1] − 0.1)/(remaining[j−1] − remaining[j]))·dt_s for the first j with
+/// remaining[j] ≤ 0.1 (linear interpolation between samples); NaN if there is none. For the
+/// scalar filter x̂ₖ = x̂ₖ₋₁ + k(yₖ − x̂ₖ₋₁), remaining[j] = (1 − k)^(j+1). Sets `crossing` to
+/// that j (−1 if none) when given.
+double step_response_time(std::span<const double> remaining, double dt_s, int* crossing = nullptr);
+
 struct EstimatorStats {
-  std::string name;                         ///< Estimator::name()
+  std::string name;                         ///< Estimator::name(), or the variant's name
   std::array<AxisStats, 3> axis{};
   double mean_variance_m2ps4{0.0};          ///< mean over the three axes
   double bias_norm_mps2{0.0};               ///< ‖bias‖ over the axes
@@ -235,8 +306,30 @@ struct EstimatorStats {
   double variance_ratio_se{0.0};
   double bias_ratio_to_ls{0.0};             ///< bias_norm / least squares' (1; ∞ if LS's is 0)
   std::vector<HarmonicResponse> harmonics;  ///< one per harmonic input
+  std::vector<StepResponse> steps;          ///< one per counted step of a held piecewise input
+  /// Mean square error, mean over the axes of variance + systematic² ((m/s²)²): the random and
+  /// the repeated part of the error together.
+  double mse_m2ps4{0.0};
+  /// Per run r, the mean over the axes of that run's mean square error ((m/s²)²), in run order:
+  /// for comparing two estimators run by run (paired_ratio() in study_claims.cpp).
+  std::vector<double> run_mse_m2ps4;
   std::int64_t samples{0};                  ///< counted samples with a valid estimate
   std::int64_t invalid_samples{0};          ///< counted samples without one (not observable…)
+};
+
+/// The closed-form steady state of the bank's Kalman filter at a point (study_theory.hpp), for
+/// the nominal unit on the point's starting mask: what the runs' lag, gain and step response
+/// should come out as once the gain has settled. Absent with the input closure on, or when the
+/// filter's D is not positive definite (no steady state to speak of).
+struct KalmanPrediction {
+  /// Diagonal of K·M_w at steady state (1): per axis the scalar gain k when the axes decouple
+  /// (NᵀR⁻¹N and D diagonal, as for n4-octa with R = σ²I and D = d·I).
+  Vec3 steady_gain = Vec3::Zero();
+  /// Low-frequency lag per axis, (1 − k)/k·dt for a decoupled axis (s): the time by which the
+  /// filter trails a slow input (−d arg H/dω at ω = 0 in general).
+  Vec3 low_frequency_lag_s = Vec3::Zero();
+  std::vector<HarmonicResponse> harmonics;  ///< one per harmonic input, as in EstimatorStats
+  std::vector<StepResponse> steps;          ///< one per counted step, as in EstimatorStats
 };
 
 /// The detector over all runs of a point.
@@ -259,8 +352,11 @@ struct StudyPoint {
   double diag_spread{1.0};
   double correlation{0.0};
   double r_norm_m2ps4{0.0};    ///< ‖R‖₂ of the point's R ((m/s²)²)
-  double d_norm_m2ps4{0.0};    ///< ‖D‖₂ ((m/s²)² per step)
+  double d_norm_m2ps4{0.0};    ///< ‖D‖₂ of the truth ((m/s²)² per step)
+  double kalman_d_norm_m2ps4{0.0};  ///< ‖D‖₂ the bank's Kalman filter runs with
   std::array<EstimatorStats, kBankEstimatorCount> estimators{};
+  std::vector<EstimatorStats> variants;  ///< one per StudyCase::variants entry, in its order
+  std::optional<KalmanPrediction> kalman_prediction;
   FdiStats fdi{};
 };
 
@@ -270,6 +366,7 @@ struct StudyResult {
   int runs{0};
   std::uint64_t seed{0};
   std::int64_t sample_updates{0};  ///< samples through the bank, all points and runs
+  std::vector<EstimatorVariant> variants;  ///< the study's variants (StudyPoint::variants)
   std::vector<StudyPoint> points;
 };
 

@@ -28,12 +28,31 @@ struct ClaimVerdict {
   std::string id;
   std::string claim;     ///< the brief's conclusion, in one sentence
   std::string test;      ///< how the numbers decide it
+  /// Which reading of the brief's words this claim tests, when they admit more than one (what
+  /// "ML" meant, say), and what theory says of it; empty when there is one reading.
+  std::string reading;
   Verdict verdict{Verdict::kUntestable};
   std::string evidence;  ///< the figures, one sentence or a short list
 };
 
 /// Standard errors a bias difference must exceed to count.
 inline constexpr double kSignificance = 3.0;
+
+/// The range of ‖D‖ the brief recommends for the Kalman filter ((m/s²)² per step), and the factor
+/// by which a filter with a D in it may exceed the true-D filter's mean square error and still
+/// count as good (claim kf-d-good-range).
+inline constexpr double kGoodDMin_m2ps4 = 1e-6;
+inline constexpr double kGoodDMax_m2ps4 = 8e-4;
+inline constexpr double kGoodDFactor = 2.0;
+
+/// Ratio mean(a)/mean(b) of two estimators' per-run figures (EstimatorStats::run_mse_m2ps4 of
+/// the same runs) and its standard error from the spread of the per-run ratios a_r/b_r, which
+/// keeps the runs' shared noise out of the comparison. NaN SE with fewer than 2 runs.
+struct PairedRatio {
+  double ratio{0.0};
+  double se{0.0};
+};
+PairedRatio paired_ratio(const std::vector<double>& a, const std::vector<double>& b);
 
 /// The claims known to the report, with their one-sentence statements.
 struct ClaimInfo {
