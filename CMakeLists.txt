@@ -18,6 +18,7 @@ option(REDLAB_BUILD_TESTS "Build the test suite" ON)
 option(REDLAB_BUILD_BENCHMARKS "Build the Google Benchmark targets under tests/bench" ON)
 
 include(cmake/RedlabWarnings.cmake)
+include(cmake/RedlabPch.cmake)
 
 if(REDLAB_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)

@@ -13,6 +13,7 @@ target_include_directories(redlab_app PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_S
 target_link_libraries(redlab_app PUBLIC redlab::rig redlab::estimators CLI11::CLI11
   PRIVATE nlohmann_json::nlohmann_json fmt::fmt)
 redlab_set_warnings(redlab_app)
+redlab_precompile(redlab_app <CLI/CLI.hpp> <fmt/format.h> <Eigen/Dense> <string> <vector>)
 
 add_executable(redlab main.cpp)
 target_link_libraries(redlab PRIVATE redlab::app)

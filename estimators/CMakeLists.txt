@@ -30,6 +30,7 @@ target_include_directories(redlab_estimators PUBLIC
 target_link_libraries(redlab_estimators PUBLIC Eigen3::Eigen)
 target_compile_features(redlab_estimators PUBLIC cxx_std_20)
 redlab_set_warnings(redlab_estimators)
+redlab_precompile(redlab_estimators <Eigen/Dense> <string> <vector>)
 # -- pipe: estimator bank --
 target_sources(redlab_estimators PRIVATE src/estimator_bank.cpp)
 # -- study: signals --

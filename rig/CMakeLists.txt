@@ -26,6 +26,7 @@ target_include_directories(redlab_rig_sim PUBLIC
 target_link_libraries(redlab_rig_sim PUBLIC redlab::estimators redlab::daq Threads::Threads
   PRIVATE PkgConfig::MODBUS util)  # util: openpty()
 redlab_set_warnings(redlab_rig_sim)
+redlab_precompile(redlab_rig_sim <Eigen/Dense> <string> <vector>)
 
 # ---- config: the files a user writes
 # The built-in studies are the TOML files under studies/, compiled in so that `redlab study`
@@ -53,6 +54,7 @@ target_include_directories(redlab_rig_config PUBLIC
 target_link_libraries(redlab_rig_config PUBLIC redlab::rig_sim redlab::estimators redlab::daq Threads::Threads
   PRIVATE tomlplusplus::tomlplusplus)
 redlab_set_warnings(redlab_rig_config)
+redlab_precompile(redlab_rig_config <toml++/toml.h> <Eigen/Dense> <string> <vector>)
 # -- calibration file --
 # rig/docs/calibration-file.md; a calibration records the software version, the project's.
 target_sources(redlab_rig_config PRIVATE config/src/calibration_file.cpp)
@@ -87,6 +89,7 @@ target_include_directories(redlab_rig_runtime PUBLIC
 target_link_libraries(redlab_rig_runtime PUBLIC redlab::rig_config redlab::rig_sim redlab::daq redlab::estimators
   Threads::Threads PRIVATE PkgConfig::MODBUS fmt::fmt)
 redlab_set_warnings(redlab_rig_runtime)
+redlab_precompile(redlab_rig_runtime <Eigen/Dense> <fmt/format.h> <string> <vector>)
 # -- calibration file --
 # Applying a calibration file: calibrated block, conversions, R in (m/s²)², the FDI's ρ.
 target_sources(redlab_rig_runtime PRIVATE runtime/src/calibration_apply.cpp)

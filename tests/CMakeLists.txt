@@ -1,14 +1,27 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
+# The headers nearly every test parses, compiled once per build and reused by every test target
+# (cmake/RedlabPch.cmake): about 2 s less per test translation unit. Every test links Eigen, so
+# the headers the precompiled one stands for are found even if a compiler declines it.
+if(REDLAB_PCH)
+  add_library(redlab_test_pch STATIC support/pch_anchor.cpp)
+  target_link_libraries(redlab_test_pch PRIVATE GTest::gtest Eigen3::Eigen)
+  redlab_set_warnings(redlab_test_pch)
+  target_precompile_headers(redlab_test_pch PRIVATE <gtest/gtest.h> <Eigen/Dense> <string> <vector>)
+endif()
+
 # redlab_add_test(<name> SOURCES <files...> LIBS <targets...>)
 # One executable per test area; GTest discovers the individual tests for CTest.
 function(redlab_add_test name)
   cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
-  target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main)
+  target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main Eigen3::Eigen)
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
   redlab_set_warnings(${name})
+  if(REDLAB_PCH)
+    target_precompile_headers(${name} REUSE_FROM redlab_test_pch)
+  endif()
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
 endfunction()
 
