@@ -9,9 +9,11 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <memory>
 #include <optional>
 #include <string>
+#include <system_error>
 #include <thread>
 #include <vector>
 
@@ -26,6 +28,7 @@
 #include "redlab/rig/calibration_wizard.hpp"
 #include "redlab/rig/live_pipeline.hpp"
 #include "redlab/rig/plan_file.hpp"
+#include "redlab/rig/recorder.hpp"
 #include "redlab/rig/rig_file.hpp"
 #include "redlab/rig/session.hpp"
 #include "redlab/rig/session_setup.hpp"
@@ -61,6 +64,8 @@ struct CalibrateArgs {
   bool table_free{false};
   bool quadratic{false};
   bool table_offsets{false};
+  std::string record;  ///< --record FILE: the session file the wizard's session is recorded into
+  bool force{false};   ///< --force: replace an existing --record file
   std::vector<double> table_tilt_deg;  ///< simulated rig: its table's offsets (roll, pitch) in degrees
   std::string from;
   CLI::Option* rig_opt{nullptr};
@@ -390,16 +395,42 @@ ExitCode calibrate(const CalibrateArgs& a) {
   } catch (const std::invalid_argument& e) {
     throw UsageError(e.what());
   }
+  // The recorder once the plan is accepted and before the session starts, so that the file holds
+  // every set the wizard saw (recorder.hpp); a SessionFileError gets its status in run_subcommand().
+  std::optional<rig::Recorder> recorder;
+  if (!a.record.empty()) {
+    rig::RecordingInfo info;
+    info.lab = "calibration";
+    if (a.rig_opt->count() == 0) {
+      info.seed = a.seed;
+    } else {
+      info.rig_file = a.rig;
+    }
+    info.command_line = "redlab calibrate --plan " + a.plan + " --record " + a.record + " --out " + a.out;
+    rig::RecorderOptions ro;
+    ro.overwrite = a.force;
+    recorder.emplace(session, a.record, info, ro);
+  }
   const rig::Transition started = session.start();
   rig::SessionSnapshot snap;
   session.snapshot(snap);
   for (const rig::ComponentView& c : snap.components) {
     if ((c.name == "simulated rig" || c.name == "sensor board") && c.state == rig::ComponentState::kError) {
+      if (recorder) {
+        session.stop();
+        recorder->stop();
+        std::error_code ec;
+        std::filesystem::remove(a.record, ec);  // it holds no sample set: nothing recorded is lost
+      }
       throw LinkError(started.message);
     }
   }
   if (!started.ok()) std::printf("%s; the wizard waits for the table\n", started.message.c_str());
   std::printf("source: %s\n", session.config().source_text.c_str());
+  if (recorder) {
+    recorder->start();
+    std::printf("recording the calibration's session to %s\n", a.record.c_str());
+  }
   if (tty_in) std::printf("type p (pause), r (resume), q (abort) and Enter at any time\n");
   std::fflush(stdout);
 
@@ -420,6 +451,7 @@ ExitCode calibrate(const CalibrateArgs& a) {
     if (tty_out) std::printf("\r\033[K");
     for (const rig::WizardLogEntry& e : entries) {
       std::printf("t = %.2f s: %s\n", e.t_s, e.text.c_str());
+      if (recorder) recorder->log(rig::RecordedEventKind::kWizard, "calibration wizard", e.text);
       if (e.text.find("cannot skip") != std::string::npos) asked = false;  // the question stands: ask again
     }
     if (tty_out) {
@@ -472,9 +504,22 @@ ExitCode calibrate(const CalibrateArgs& a) {
   entries.clear();
   (void)wizard->log_since(seen, entries);
   if (tty_out) std::printf("\r\033[K");
-  for (const rig::WizardLogEntry& e : entries) std::printf("t = %.2f s: %s\n", e.t_s, e.text.c_str());
+  for (const rig::WizardLogEntry& e : entries) {
+    std::printf("t = %.2f s: %s\n", e.t_s, e.text.c_str());
+    if (recorder) recorder->log(rig::RecordedEventKind::kWizard, "calibration wizard", e.text);
+  }
   const rig::WizardProgress p = wizard->progress();
   session.stop();
+  bool recording_failed = false;
+  if (recorder) {
+    recorder->stop();
+    const rig::RecorderStatus st = recorder->status();
+    recording_failed = st.state == rig::RecorderState::kFailed || st.counts.tap_dropped > 0;
+    if (st.state == rig::RecorderState::kFailed) std::printf("%s\n", st.message.c_str());
+    std::printf("recorded %s: %llu sets, %llu events; dropped by the recorder %llu\n", a.record.c_str(),
+                static_cast<unsigned long long>(st.counts.sets), static_cast<unsigned long long>(st.counts.events),
+                static_cast<unsigned long long>(st.counts.tap_dropped));
+  }
   if (p.state == rig::WizardState::kAborted) {
     std::printf("aborted: no calibration written\n");
     std::fflush(stdout);
@@ -493,7 +538,8 @@ ExitCode calibrate(const CalibrateArgs& a) {
   }
   std::printf("wrote %s\n", a.out.c_str());
   std::fflush(stdout);
-  return kExitOk;
+  // The calibration stands; a recording that stopped early or dropped sets still makes it exit 1.
+  return recording_failed ? kExitFailure : kExitOk;
 }
 
 }  // namespace
@@ -525,6 +571,11 @@ void add_calibrate_command(CLI::App& app) {
   cmd->add_flag("--quadratic", args->quadratic,
                 "also fit each channel's nonlinearity q (y = k·s + q·s² + b); the plan must give every axis at least 3 "
                 "distinct specific forces");
+  CLI::Option* record = cmd->add_option(
+      "--record", args->record,
+      "also record the calibration's session (every raw set, the table, the wizard's steps) into this session file "
+      "(rig/docs/session-file.md)");
+  cmd->add_flag("--force", args->force, "with --record: replace an existing file")->needs(record);
   CLI::Option* offsets = cmd->add_flag(
       "--table-offsets", args->table_offsets,
       "also fit the table's offsets: its base's tilt and its roll encoder's zero (the plan must move both axes; "
@@ -540,7 +591,7 @@ void add_calibrate_command(CLI::App& app) {
                                       "with --table-free: the recording, time then one column per channel "
                                       "(rig/docs/sample-file.md)");
   from->needs(table_free);
-  table_free->excludes(args->rig_opt)->excludes(seed)->excludes(spread)->excludes(speed)->excludes(offsets)->excludes(tilt);
+  table_free->excludes(args->rig_opt)->excludes(seed)->excludes(spread)->excludes(speed)->excludes(offsets)->excludes(tilt)->excludes(record);
   args->rig_opt->excludes(block)->excludes(seed)->excludes(spread)->excludes(speed)->excludes(tilt);
   cmd->callback([args] { run_subcommand("calibrate", [&] { return calibrate(*args); }); });
 }

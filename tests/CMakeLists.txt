@@ -4,7 +4,14 @@ include(GoogleTest)
 # The headers nearly every test parses, compiled once per build and reused by every test target
 # (cmake/RedlabPch.cmake): about 2 s less per test translation unit. Every test links Eigen, so
 # the headers the precompiled one stands for are found even if a compiler declines it.
-if(REDLAB_PCH)
+# Clang only (the sanitizer builds): g++ 12 at -O2 reports false -Warray-bounds errors in
+# std::string's operator+ inlined into test bodies when GTest comes from a precompiled header
+# (tests/rig/test_block_file.cpp:97), which -Werror turns into a failed build.
+set(redlab_test_pch OFF)
+if(REDLAB_PCH AND CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  set(redlab_test_pch ON)
+endif()
+if(redlab_test_pch)
   add_library(redlab_test_pch STATIC support/pch_anchor.cpp)
   target_link_libraries(redlab_test_pch PRIVATE GTest::gtest Eigen3::Eigen)
   redlab_set_warnings(redlab_test_pch)
@@ -19,7 +26,7 @@ function(redlab_add_test name)
   target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main Eigen3::Eigen)
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
   redlab_set_warnings(${name})
-  if(REDLAB_PCH)
+  if(redlab_test_pch)
     target_precompile_headers(${name} REUSE_FROM redlab_test_pch)
   endif()
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)

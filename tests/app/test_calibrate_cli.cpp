@@ -12,11 +12,13 @@
 #include <fstream>
 #include <regex>
 #include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 #include <toml++/toml.h>
 
 #include "redlab/estimators/calibration.hpp"
+#include "redlab/rig/session_file.hpp"
 #include "redlab/rig/calibration_file.hpp"
 #include "redlab/rig/live_pipeline.hpp"
 #include "redlab/rig/plan_file.hpp"
@@ -83,7 +85,9 @@ TEST(CalibrateCli, WritesACalibrationThatMatchesTheSimulatedUnitsWithinItsStanda
   const std::string dir = temp_dir();
   const std::string cal = dir + "/cal.toml";
   const auto start = std::chrono::steady_clock::now();
-  const CliResult r = redlab(std::string("calibrate --plan 6 --seconds 1 ") + kFast + " --out '" + cal + "'");
+  const std::string session = dir + "/cal-session.sqlite";
+  const CliResult r = redlab(std::string("calibrate --plan 6 --seconds 1 ") + kFast + " --out '" + cal +
+                             "' --record '" + session + "'");
   const double took_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
   EXPECT_TRUE(contains(r.out, "predicted standard errors")) << r.out;
@@ -91,6 +95,23 @@ TEST(CalibrateCli, WritesACalibrationThatMatchesTheSimulatedUnitsWithinItsStanda
   EXPECT_FALSE(contains(r.out, "\r")) << "no progress bar on a pipe";
   EXPECT_TRUE(contains(r.out, "wrote " + cal)) << r.out;
   std::printf("calibrate --plan 6 --seconds 1 took %.1f s\n", took_s);
+
+  // The wizard's session is recorded: every set it saw, and each of its steps in the event log.
+  {
+    const rig::SessionFileReader rec(session);
+    EXPECT_EQ(rec.metadata().lab, "calibration");
+    EXPECT_GE(rec.counts().sets, 600U) << "six positions of 100 sets, and the moves between them";
+    int steps = 0;
+    bool kept = false;
+    for (const rig::RecordedEvent& e : rec.events()) {
+      if (e.kind != rig::RecordedEventKind::kWizard) continue;
+      ++steps;
+      kept = kept || e.text.find("samples kept") != std::string::npos;
+    }
+    EXPECT_GE(steps, 6) << "one per accepted position at least";
+    EXPECT_TRUE(kept);
+    EXPECT_EQ(rec.integrity_check(), std::vector<std::string>{"ok"});
+  }
 
   const rig::CalibrationFile f = rig::load_calibration_file(cal);
   EXPECT_EQ(f.provenance.plan, "6");
