@@ -437,6 +437,9 @@ TEST_F(LivePipelineTest, SlowAndGreedyConsumersNeitherSlowAcquisitionNorSeeTornS
     port.send(bytes.data(), bytes.size());
   }
   const bool all = wait_for([&] { return pipe.link_stats().sets_processed == kSets; });
+  // The 3000 sets can be processed before a loaded machine first schedules the greedy thread;
+  // the newest snapshot stays published, so it gets its copies after that at the latest.
+  const bool copied = wait_for([&] { return greedy_copies.load() > 0; });
   done.store(true);
   greedy.join();
   slow.join();
@@ -448,7 +451,7 @@ TEST_F(LivePipelineTest, SlowAndGreedyConsumersNeitherSlowAcquisitionNorSeeTornS
   // Publication never waited for a consumer and never had to skip a snapshot.
   EXPECT_EQ(st.snapshots_skipped, 0U);
   EXPECT_EQ(pipe.snapshot_count(), kSets);
-  EXPECT_GT(greedy_copies.load(), 0U);
+  EXPECT_TRUE(copied) << "the greedy consumer never got a snapshot";
   EXPECT_EQ(torn.load(), 0U);
   EXPECT_EQ(backwards.load(), 0U);
 }
