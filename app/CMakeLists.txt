@@ -36,3 +36,5 @@ target_sources(redlab_app PRIVATE calibrate_command.cpp)
 target_sources(redlab_app PRIVATE noise_command.cpp)
 # -- record --
 target_sources(redlab_app PRIVATE record_command.cpp)
+# -- replay --
+target_sources(redlab_app PRIVATE replay_command.cpp)

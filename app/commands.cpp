@@ -21,6 +21,8 @@ void add_all_commands(CLI::App& app) {
   // -- record --
   add_record_command(app);
   add_session_command(app);
+  // -- replay --
+  add_replay_command(app);
 }
 
 }  // namespace redlab::app

@@ -50,6 +50,10 @@ void add_record_command(CLI::App& app);
 /// `redlab session info FILE`, `redlab session list DIR`: what session files hold (app/docs/record.md).
 void add_session_command(CLI::App& app);
 
+// -- replay --
+/// `redlab replay FILE ...`: a session file through the live pipeline, as recorded or as a what-if (app/docs/replay.md).
+void add_replay_command(CLI::App& app);
+
 /// Builds the whole command line.
 void add_all_commands(CLI::App& app);
 

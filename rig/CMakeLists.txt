@@ -104,6 +104,11 @@ target_sources(redlab_rig_runtime PRIVATE runtime/src/still_capture.cpp)
 find_package(SQLite3 REQUIRED)
 target_sources(redlab_rig_runtime PRIVATE runtime/src/session_file.cpp runtime/src/recorder.cpp)
 target_link_libraries(redlab_rig_runtime PRIVATE SQLite::SQLite3)
+# -- replay --
+# A session file through the same Session: the recorded sets as a SampleSource (with back-pressure),
+# the table played back from its recorded polls, the replay clock (replay_source.hpp); the recorded
+# pipeline rebuilt from the file, the what-ifs and the comparison of two runs (session_replay.hpp).
+target_sources(redlab_rig_runtime PRIVATE runtime/src/replay_source.cpp runtime/src/session_replay.cpp)
 
 # ---- all of rig/
 add_library(redlab_rig INTERFACE)

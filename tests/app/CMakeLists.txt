@@ -94,3 +94,12 @@ redlab_add_test(test_app_record_cli
   LIBS redlab::rig)
 target_compile_definitions(test_app_record_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
 add_dependencies(test_app_record_cli redlab)
+# -- replay --
+# `redlab replay` on a recording of the simulated rig: as recorded, the what-ifs, the refusals (a
+# newer schema made with SQLite itself), a file killed mid-recording (a forked writer).
+find_package(SQLite3 REQUIRED)
+redlab_add_test(test_app_replay_cli
+  SOURCES test_replay_cli.cpp
+  LIBS redlab::rig SQLite::SQLite3)
+target_compile_definitions(test_app_replay_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
+add_dependencies(test_app_replay_cli redlab)

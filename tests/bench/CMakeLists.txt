@@ -41,3 +41,9 @@ find_package(SQLite3 REQUIRED)
 add_executable(bench_recorder bench_recorder.cpp)
 target_link_libraries(bench_recorder PRIVATE redlab::rig SQLite::SQLite3 fmt::fmt benchmark::benchmark)
 redlab_set_warnings(bench_recorder)
+# -- replay: a one-hour 1 kHz session through the Session as fast as possible, against the pipeline
+# fed from memory and the file read alone --
+add_executable(bench_replay bench_replay.cpp)
+target_link_libraries(bench_replay PRIVATE redlab::rig fmt::fmt benchmark::benchmark)
+target_include_directories(bench_replay PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
+redlab_set_warnings(bench_replay)

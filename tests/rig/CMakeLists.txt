@@ -105,3 +105,9 @@ else()
 endif()
 target_compile_definitions(test_rig_recorder PRIVATE RECORDER_DRIVER="$<TARGET_FILE:recorder_driver>"
   RECORDER_KILLS=${redlab_recorder_kills})
+# -- replay --
+# A live session of the in-process simulated rig (a move, a fault, its isolation) recorded and
+# replayed: every estimate and FDI event bit for bit; the what-ifs; a killed file; pacing.
+redlab_add_test(test_rig_replay
+  SOURCES test_replay.cpp
+  LIBS redlab::rig SQLite::SQLite3 fmt::fmt)

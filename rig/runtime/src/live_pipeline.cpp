@@ -162,6 +162,24 @@ struct LivePipeline::Ring {
     doorbell.notify_one();
   }
 
+  /// Sets in the ring now (either thread; exact for the processing thread after its pop, when
+  /// only the reader can add).
+  [[nodiscard]] std::uint64_t size() const noexcept {
+    return head_.load(std::memory_order_acquire) - tail_.load(std::memory_order_acquire);
+  }
+  /// Half the slots: a reader waiting for room (back-pressure) is woken when the ring has drained
+  /// to this, so that it refills half the ring per wake-up instead of one slot per pop.
+  [[nodiscard]] std::uint64_t room_mark() const noexcept { return capacity_ / 2; }
+
+  /// Back-pressure only (a source that waits_for_room()): bumped when a pop drains the ring to
+  /// room_mark(); a reader that found the ring full sleeps on it (futex). The ring drains through
+  /// the mark one pop at a time after any failed push, so a sleeping reader is always woken.
+  std::atomic<std::uint32_t> room_bell{0};
+  void ring_room_bell() noexcept {
+    room_bell.fetch_add(1, std::memory_order_release);
+    room_bell.notify_one();
+  }
+
   std::vector<daq::RawSample> slots;
 
  private:
@@ -293,6 +311,7 @@ daq::Error LivePipeline::start() {
   stop_requested_.store(false, std::memory_order_release);
   reader_done_.store(false, std::memory_order_release);
   callback_failed_ = false;
+  back_pressure_ = source_->waits_for_room();
   have_previous_time_ = false;
   state_.store(PipelineState::kRunning, std::memory_order_release);
   processor_ = std::thread([this] { processing_loop(); });
@@ -352,11 +371,21 @@ void LivePipeline::store_reader_counters() noexcept {
 void LivePipeline::reader_loop() noexcept {
   Ring& ring = *ring_;
   std::uint64_t& overflows = reader_counts_.queue_overflows;
-  auto sink = [&ring, &overflows](const daq::RawSample& s) {
-    if (ring.try_push(s)) {
-      ring.ring_doorbell();
-    } else {
-      ++overflows;  // published with the source's counters after this read
+  const bool wait_for_room = back_pressure_;
+  auto sink = [&ring, &overflows, wait_for_room](const daq::RawSample& s) {
+    for (;;) {
+      const std::uint32_t room = ring.room_bell.load(std::memory_order_acquire);
+      if (ring.try_push(s)) {
+        ring.ring_doorbell();
+        return;
+      }
+      if (!wait_for_room) {
+        ++overflows;  // published with the source's counters after this read
+        return;
+      }
+      // A recording waits: the processing thread drains the ring until the reader has been
+      // joined (stop() included) and rings room_bell when it is half empty, so this wait ends.
+      ring.room_bell.wait(room, std::memory_order_acquire);
     }
   };
   while (!stop_requested_.load(std::memory_order_acquire)) {
@@ -454,6 +483,7 @@ void LivePipeline::processing_loop() noexcept {
       // The reader has been joined, so every push it made is visible now: drained when empty.
       if (!ring.try_pop(raw)) return;
     }
+    if (back_pressure_ && ring.size() == ring.room_mark()) ring.ring_room_bell();
     if (callback_failed_) {  // processing has stopped; the set is still accounted for
       ++processing_counts_.sets_discarded;
       counters_->store(processing_counts_, CountedBy::kProcessing);

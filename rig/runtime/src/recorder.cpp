@@ -91,6 +91,7 @@ Recorder::Recorder(Session& session, const fs::path& path, RecordingInfo info, R
   m.rate_Hz = config.rate_Hz;
   m.source = config.source_text;
   m.command_line = std::move(info.command_line);
+  m.estimation = session_estimation(config);  // what a replay rebuilds the pipeline from
   from_start_ = session.sensors() == nullptr;  // not started yet: the tap sees the first set
   m.recorded_from_start = from_start_;
   SessionCalibration cal;
@@ -120,6 +121,7 @@ Recorder::Recorder(Session& session, const fs::path& path, RecordingInfo info, R
     throw;
   }
   sets_.reserve(SampleTap::kCapacity);
+  polls_.reserve(TableTrack::kCapacity);
   publish();
 }
 
@@ -238,6 +240,36 @@ void Recorder::turn(bool final) {
   }
   for (const RecordedEvent& e : notes_taken_) writer_->add_event(e);
   notes_taken_.clear();
+
+  // Every poll of the table with its stamp, as the truth used it (replay feeds them back).
+  if (const TableLink* table = session_.table()) {
+    const TableTrack& track = table->track();
+    const std::uint64_t n = track.count();
+    std::uint64_t lost = 0;
+    TablePoll p;
+    while (next_poll_ < n) {
+      if (track.poll(next_poll_, p)) {
+        polls_.push_back(p);
+      } else if (track.lapped(next_poll_)) {
+        ++lost;  // more than the track holds (6.3 s of polls) came since the last turn
+      } else {
+        break;  // being written right now: the next turn takes it
+      }
+      ++next_poll_;
+    }
+    writer_->add_table_polls(polls_);
+    polls_.clear();
+    if (lost > 0) {
+      RecordedEvent e;
+      e.t_s = session_.now_s();
+      e.kind = RecordedEventKind::kRecorder;
+      e.source = "recorder";
+      e.text = fmt::format("{} table poll{} lost (the recorder fell behind by more than {} polls): a replay "
+                           "interpolates the truth across them",
+                           lost, lost == 1 ? "" : "s", TableTrack::kCapacity - 1);
+      writer_->add_event(e);
+    }
+  }
 
   session_.snapshot(snap_);
   const TableView& t = snap_.table;

@@ -5,6 +5,8 @@
 
 #include <fmt/format.h>
 
+#include "redlab/rig/replay_source.hpp"
+
 namespace redlab::rig {
 
 namespace {
@@ -41,7 +43,9 @@ SessionCommand session_command(const Session& session, std::string_view text) {
 }
 
 Session::Session(SessionConfig config) : config_(std::move(config)) {
-  if (std::holds_alternative<SimProcessSpec>(config_.sim)) {
+  if (config_.replay) {
+    config_.sim = std::monostate{};  // a replay runs no rig: the recording is the board and the table
+  } else if (std::holds_alternative<SimProcessSpec>(config_.sim)) {
     const SimProcessSpec& p = std::get<SimProcessSpec>(config_.sim);
     sim_ = std::make_unique<SimRigProcess>(p.exe, p.args);
   } else if (std::holds_alternative<SimRigConfig>(config_.sim)) {
@@ -55,19 +59,23 @@ double Session::to_session_s(std::int64_t monotonic_ns) const noexcept {
   return t0_ns_ == 0 ? 0.0 : static_cast<double>(monotonic_ns - t0_ns_) * 1e-9;
 }
 
-double Session::now_s() const noexcept { return to_session_s(monotonic_now_ns()); }
+double Session::now_s() const noexcept { return to_session_s(clock_ns()); }
+
+std::int64_t Session::clock_ns() const noexcept {
+  return config_.replay ? config_.replay->now_ns() : monotonic_now_ns();
+}
 
 void Session::bring_up(Component& c, std::vector<std::string>& failures) {
   Transition t = c.configure();
   if (t.ok()) t = c.activate();
   if (!t.ok()) failures.push_back(t.message);
   if (c.state() == ComponentState::kActive) {
-    stage(monotonic_now_ns(), SessionEvent{0, 0.0, SessionEvent::Kind::kComponent, c.name(), "active", 0,
+    stage(clock_ns(), SessionEvent{0, 0.0, SessionEvent::Kind::kComponent, c.name(), "active", 0,
                                            CommandStatus::kOk, std::nullopt});
   }
   if (c.state() == ComponentState::kError) {
-    error_since_ns_[c.name()] = monotonic_now_ns();
-    stage(monotonic_now_ns(), SessionEvent{0, 0.0, SessionEvent::Kind::kComponent, c.name(),
+    error_since_ns_[c.name()] = clock_ns();
+    stage(clock_ns(), SessionEvent{0, 0.0, SessionEvent::Kind::kComponent, c.name(),
                                            "failed: " + c.error(), 0, CommandStatus::kFailed, std::nullopt});
   }
 }
@@ -76,7 +84,7 @@ Transition Session::start() {
   if (running_) return Transition::success();
   // The clock starts with the bring-up; it is restarted below once the simulated rig runs, so
   // that session time 0 is when the sensor board link comes up.
-  t0_ns_ = monotonic_now_ns();
+  t0_ns_ = config_.replay ? config_.replay->session_clock_zero_ns() : monotonic_now_ns();
   std::vector<std::string> failures;
 
   // 1. The simulated rig: the others need its endpoints.
@@ -103,16 +111,25 @@ Transition Session::start() {
     const std::lock_guard<std::mutex> lock(table_mutex_);
     table_outcomes_.push_back(std::move(o));
   };
+  tc.replay = config_.replay;
   table_ = std::make_unique<TableLink>(std::move(tc));
   stats_ = std::make_unique<RunStats>(&table_->track());
   RunStats* stats = stats_.get();
   SampleTaps* taps = taps_.get();
-  pc.on_snapshot = [stats, taps](const PipelineSnapshot& s) {
+  ReplayFeed* replay = config_.replay.get();
+  pc.on_snapshot = [stats, taps, replay, observer = config_.on_processed](const PipelineSnapshot& s) {
+    // A replay first feeds the recorded polls up to this set: the truth the live statistics found.
+    if (replay != nullptr) replay->processed(s.raw.host_time_ns);
     stats->record(s);
     taps->publish(s.raw);
+    if (observer) observer(s);
   };
   std::function<std::unique_ptr<SampleSource>()> make_source;
-  if (sim_) {
+  if (config_.replay) {
+    make_source = [feed = config_.replay]() -> std::unique_ptr<SampleSource> {
+      return std::make_unique<ReplaySampleSource>(feed);
+    };
+  } else if (sim_) {
     make_source = [device = endpoints.serial_device]() -> std::unique_ptr<SampleSource> {
       daq::SerialConfig serial;
       serial.path = device;
@@ -157,6 +174,8 @@ void Session::stop() noexcept {
   // Down in reverse order of dependency: table, board, rig.
   (void)table_->deactivate();
   (void)sensors_->deactivate();
+  // Processing has stopped: the replay's polls after its last set, as the live track had them.
+  if (config_.replay) config_.replay->feed_rest();
   stats_->finish();
   if (sim_) (void)sim_->deactivate();
   collect();
@@ -166,7 +185,7 @@ void Session::stop() noexcept {
     const std::lock_guard<std::mutex> lock(command_mutex_);
     left.swap(commands_);
   }
-  for (auto& [id, c] : left) finish(id, CommandStatus::kRefused, "the session stopped first", monotonic_now_ns());
+  for (auto& [id, c] : left) finish(id, CommandStatus::kRefused, "the session stopped first", clock_ns());
   release_events(INT64_MAX);
   const std::lock_guard<std::mutex> lock(command_mutex_);
   running_ = false;
@@ -265,7 +284,7 @@ Component* Session::component_named(const std::string& which) {
 }
 
 void Session::execute(std::uint64_t id, SessionCommand& c) {
-  const std::int64_t now = monotonic_now_ns();
+  const std::int64_t now = clock_ns();
   switch (c.kind) {
     case SessionCommand::Kind::kTable:
       c.table.command_id = id;
@@ -283,7 +302,7 @@ void Session::execute(std::uint64_t id, SessionCommand& c) {
       }
       const SimOutcome o = sim_->apply(c.sim);
       finish(id, o.ok ? CommandStatus::kOk : o.refused ? CommandStatus::kRefused : CommandStatus::kFailed, o.text,
-             monotonic_now_ns(), "simulated rig");
+             clock_ns(), "simulated rig");
       return;
     }
     case SessionCommand::Kind::kReadmit: {
@@ -357,7 +376,7 @@ void Session::execute(std::uint64_t id, SessionCommand& c) {
       if (t.ok()) t = comp->configure();
       if (t.ok()) t = comp->activate();
       finish(id, t.ok() ? CommandStatus::kOk : CommandStatus::kFailed,
-             (t.ok() ? comp->name() + " is active again" : t.message), monotonic_now_ns());
+             (t.ok() ? comp->name() + " is active again" : t.message), clock_ns());
       return;
     }
   }
@@ -393,14 +412,14 @@ void Session::collect() {
     std::vector<std::string> lines;
     sim_->take_diagnostics(lines);
     for (std::string& l : lines) {
-      stage(monotonic_now_ns(), SessionEvent{0, 0.0, SessionEvent::Kind::kSim, "simulated rig", std::move(l), 0,
+      stage(clock_ns(), SessionEvent{0, 0.0, SessionEvent::Kind::kSim, "simulated rig", std::move(l), 0,
                                              CommandStatus::kOk, std::nullopt});
     }
   }
 }
 
 void Session::check_components() {
-  const std::int64_t now = monotonic_now_ns();
+  const std::int64_t now = clock_ns();
   Component* all[] = {sim_.get(), sensors_.get(), table_.get()};
   for (Component* c : all) {
     if (c == nullptr) continue;
@@ -417,7 +436,7 @@ void Session::check_components() {
       if (t.ok()) t = c->configure();
       if (t.ok()) t = c->activate();
       if (t.ok()) {
-        stage(monotonic_now_ns(), SessionEvent{0, 0.0, SessionEvent::Kind::kComponent, c->name(), "recovered", 0,
+        stage(clock_ns(), SessionEvent{0, 0.0, SessionEvent::Kind::kComponent, c->name(), "recovered", 0,
                                                CommandStatus::kOk, std::nullopt});
       }
     }
@@ -433,7 +452,7 @@ void Session::control_loop() {
     for (auto& [id, c] : batch) execute(id, c);
     collect();
     check_components();
-    release_events(monotonic_now_ns() - std::chrono::nanoseconds(kEventHold).count());
+    release_events(clock_ns() - std::chrono::nanoseconds(kEventHold).count());
     lock.lock();
     wake_.wait_for(lock, kControlPeriod, [this] { return stop_requested_ || !commands_.empty(); });
   }

@@ -11,6 +11,8 @@
 #include <atomic>
 #include <cctype>
 #include <cerrno>
+#include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <limits>
@@ -134,7 +136,45 @@ std::string schema_sql(int channels) {
   s += "CREATE TABLE link_stats (id INTEGER PRIMARY KEY, t_s REAL NOT NULL";
   for (std::size_t i = 0; i < kLinkCounterFields.size(); ++i) s += ", " + link_stats_column(i) + " INTEGER NOT NULL";
   s += ", tap_dropped INTEGER NOT NULL, max_queue_depth INTEGER NOT NULL);\n";
+  // Added within schema 1 for replay (files written before lack them; readers take them as optional).
+  s += "CREATE TABLE table_polls (id INTEGER PRIMARY KEY, host_time_ns INTEGER NOT NULL, polled INTEGER NOT NULL, "
+       "at_rest INTEGER NOT NULL, actual_roll_rad REAL NOT NULL, actual_pitch_rad REAL NOT NULL);\n";
+  s += "CREATE TABLE channel_noise (row INTEGER NOT NULL, col INTEGER NOT NULL, r_m2ps4 REAL NOT NULL, "
+       "PRIMARY KEY (row, col));\n";
   return s;
+}
+
+/// True when `db` has a table `name` (the optional tables of a file written before they were added).
+bool has_table(sqlite3* db, const char* name) {
+  Stmt s(db, "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?");
+  if (!s.ok()) return false;
+  sqlite3_bind_text(s.get(), 1, name, -1, SQLITE_STATIC);
+  return s.step() == SQLITE_ROW;
+}
+
+/// The 9 entries of a 3×3 matrix, row by row, each in the shortest text that reads back as it.
+std::string matrix_text(const Mat3& m) {
+  std::string t;
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) t += fmt::format("{}{}", t.empty() ? "" : " ", m(r, c));
+  }
+  return t;
+}
+
+/// matrix_text() read back; nullopt unless it holds exactly 9 finite numbers.
+std::optional<Mat3> matrix_from_text(const std::string& text) {
+  Mat3 m;
+  const char* p = text.c_str();
+  for (int i = 0; i < 9; ++i) {
+    char* end = nullptr;
+    const double v = std::strtod(p, &end);
+    if (end == p || !std::isfinite(v)) return std::nullopt;
+    m(i / 3, i % 3) = v;
+    p = end;
+  }
+  while (*p == ' ') ++p;
+  if (*p != '\0') return std::nullopt;
+  return m;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -270,6 +310,24 @@ std::vector<std::pair<std::string, MetaValue>> metadata_rows(const SessionMetada
       {"command_line", m.command_line},
   };
   if (m.seed) rows.emplace_back("seed", static_cast<std::int64_t>(*m.seed));
+  if (m.estimation) {
+    const SessionEstimation& e = *m.estimation;
+    const estimators::FdiOptions& f = e.fdi;
+    rows.emplace_back("nominal_sample_period_s", e.nominal_sample_period_s);
+    rows.emplace_back("fdi_p_fa", f.p_fa);
+    rows.emplace_back("fdi_cusum_drift", f.cusum_drift);
+    rows.emplace_back("fdi_cusum_rate", f.cusum_rate);
+    rows.emplace_back("fdi_window", std::int64_t{f.window});
+    rows.emplace_back("fdi_p_isolate", f.p_isolate);
+    rows.emplace_back("fdi_isolation_margin", f.isolation_margin);
+    rows.emplace_back("fdi_p_clear", f.p_clear);
+    rows.emplace_back("fdi_confirm_samples", std::int64_t{f.confirm_samples});
+    rows.emplace_back("fdi_noise_correlation", f.noise_correlation);
+    rows.emplace_back("fdi_excludes", std::int64_t{e.fdi_excludes ? 1 : 0});
+    rows.emplace_back("truth_R_BtoT", matrix_text(e.truth_R_BtoT));
+    rows.emplace_back("truth_offset_roll_rad", e.truth_offsets.roll_rad);
+    rows.emplace_back("truth_offset_pitch_rad", e.truth_offsets.pitch_rad);
+  }
   if (!m.end_utc.empty()) rows.emplace_back("end_utc", m.end_utc);
   if (!m.end_reason.empty()) rows.emplace_back("end_reason", m.end_reason);
   return rows;
@@ -337,6 +395,19 @@ void write_creation(sqlite3* db, const fs::path& shown, const SessionMetadata& m
     step_done(s, "writing its channels");
   }
   sqlite3_finalize(s);
+  if (m.estimation) {
+    const MatNN& R = m.estimation->noise_R_m2ps4;
+    s = prepare(db, "INSERT INTO channel_noise (row, col, r_m2ps4) VALUES (?, ?, ?)", shown, busy_ms);
+    for (Eigen::Index r = 0; r < R.rows(); ++r) {
+      for (Eigen::Index c = 0; c < R.cols(); ++c) {
+        sqlite3_bind_int64(s, 1, r);
+        sqlite3_bind_int64(s, 2, c);
+        sqlite3_bind_double(s, 3, R(r, c));
+        step_done(s, "writing its channel noise");
+      }
+    }
+    sqlite3_finalize(s);
+  }
   exec(db, "COMMIT; PRAGMA journal_mode = WAL;", shown, "creating it", busy_ms);
 }
 
@@ -519,6 +590,17 @@ std::vector<SessionChannel> session_channels(const SessionConfig& config) {
   return out;
 }
 
+SessionEstimation session_estimation(const SessionConfig& config) {
+  SessionEstimation e;
+  e.noise_R_m2ps4 = config.pipeline.noise.R();
+  e.nominal_sample_period_s = config.pipeline.nominal_sample_period_s;
+  e.fdi = config.pipeline.bank.fdi;
+  e.fdi_excludes = config.pipeline.bank.fdi_excludes;
+  e.truth_R_BtoT = config.table.R_BtoT;
+  e.truth_offsets = config.table.offsets;
+  return e;
+}
+
 RecordedEvent recorded_event(const SessionEvent& e) {
   RecordedEvent r;
   r.t_s = e.t_s;
@@ -586,6 +668,10 @@ SessionFileWriter::SessionFileWriter(const fs::path& path, const SessionMetadata
                            fmt::format("INSERT INTO link_stats ({}) VALUES ({})", link_columns(),
                                        placeholders(static_cast<int>(kLinkCounterFields.size()) + 3)),
                            path, busy);
+    insert_poll_ = prepare(db_,
+                           "INSERT INTO table_polls (host_time_ns, polled, at_rest, actual_roll_rad, actual_pitch_rad) "
+                           "VALUES (?, ?, ?, ?, ?)",
+                           path, busy);
     upsert_meta_ = prepare(db_, "INSERT OR REPLACE INTO metadata (key, value) VALUES (?, ?)", path, busy);
   } catch (...) {
     close();
@@ -600,10 +686,12 @@ void SessionFileWriter::close() noexcept {
   if (in_batch_) (void)sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
   in_batch_ = false;
   pending_ = {};
-  for (sqlite3_stmt* s : {begin_, commit_, insert_set_, insert_event_, insert_table_, insert_link_, upsert_meta_}) {
+  for (sqlite3_stmt* s :
+       {begin_, commit_, insert_set_, insert_event_, insert_table_, insert_link_, insert_poll_, upsert_meta_}) {
     sqlite3_finalize(s);
   }
-  begin_ = commit_ = insert_set_ = insert_event_ = insert_table_ = insert_link_ = upsert_meta_ = nullptr;
+  begin_ = commit_ = insert_set_ = insert_event_ = insert_table_ = insert_link_ = insert_poll_ = upsert_meta_ =
+      nullptr;
   // The last connection's close folds the log into the file and removes -wal and -shm; when that
   // fails (a full disk) they stay, holding the committed batches, and the next open reads them.
   sqlite3_close_v2(db_);
@@ -726,6 +814,21 @@ void SessionFileWriter::add_link_stats(const RecordedLinkStats& l) {
   ++pending_.link_stats;
 }
 
+void SessionFileWriter::add_table_polls(std::span<const TablePoll> polls) {
+  if (polls.empty()) return;
+  begin();
+  sqlite3_stmt* s = insert_poll_;
+  for (const TablePoll& p : polls) {
+    sqlite3_bind_int64(s, 1, p.time_ns);
+    sqlite3_bind_int(s, 2, p.gap ? 0 : 1);
+    sqlite3_bind_int(s, 3, p.at_rest ? 1 : 0);
+    sqlite3_bind_double(s, 4, p.roll_rad);
+    sqlite3_bind_double(s, 5, p.pitch_rad);
+    step(s, "writing table polls");
+  }
+  pending_.table_polls += polls.size();
+}
+
 void SessionFileWriter::set_metadata(const std::string& key, const std::string& value) {
   begin();
   bind_meta(upsert_meta_, key, value);
@@ -752,6 +855,7 @@ void SessionFileWriter::commit() {
   committed_.events += pending_.events;
   committed_.table_states += pending_.table_states;
   committed_.link_stats += pending_.link_stats;
+  committed_.table_polls += pending_.table_polls;
   pending_ = {};
   ++batches_;
 }
@@ -759,7 +863,8 @@ void SessionFileWriter::commit() {
 void SessionFileWriter::finish() {
   commit();
   if (db_ == nullptr) return;
-  for (sqlite3_stmt* s : {begin_, commit_, insert_set_, insert_event_, insert_table_, insert_link_, upsert_meta_}) {
+  for (sqlite3_stmt* s :
+       {begin_, commit_, insert_set_, insert_event_, insert_table_, insert_link_, insert_poll_, upsert_meta_}) {
     sqlite3_reset(s);
   }
   // Needs the file to itself: with a reader attached it fails (busy), and the file stays in WAL
@@ -803,7 +908,9 @@ SessionFileReader::SessionFileReader(const fs::path& path) : path_(path) {
                                          p));
     }
   }
-  if (sqlite3_open_v2(path.c_str(), &db_, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) {
+  // A reader belongs to one thread at a time (the header's Threads): SQLite's per-call mutex is
+  // not needed, and reading a set's columns one call each spent a fifth of the replay's reading in it.
+  if (sqlite3_open_v2(path.c_str(), &db_, SQLITE_OPEN_READONLY | SQLITE_OPEN_NOMUTEX, nullptr) != SQLITE_OK) {
     const std::string why = db_ != nullptr ? sqlite3_errmsg(db_) : "out of memory";
     sqlite3_close(db_);
     db_ = nullptr;
@@ -870,6 +977,8 @@ SessionFileReader::SessionFileReader(const fs::path& path) : path_(path) {
     }
     // Metadata.
     std::map<std::string, int> seen;
+    std::map<std::string, double> estimation_value;
+    std::map<std::string, std::string> estimation_text;
     Stmt m(db_, "SELECT key, value FROM metadata");
     if (!m.ok()) fail("reading its metadata");
     int rc = 0;
@@ -898,6 +1007,10 @@ SessionFileReader::SessionFileReader(const fs::path& path) : path_(path) {
       else if (key == "session_clock_zero_ns") d.session_clock_zero_ns = i;
       else if (key == "recorded_from_start") d.recorded_from_start = i != 0;
       else if (key == "command_line") d.command_line = text;
+      else if (key == "truth_R_BtoT") estimation_text[key] = text;
+      else if (key.rfind("fdi_", 0) == 0 || key.rfind("truth_", 0) == 0 || key == "nominal_sample_period_s") {
+        estimation_value[key] = sqlite3_column_double(m.get(), 1);
+      }
     }
     if (rc != SQLITE_DONE) fail("reading its metadata");
     if (format != kSessionFormat) {
@@ -934,6 +1047,62 @@ SessionFileReader::SessionFileReader(const fs::path& path) : path_(path) {
                                                             "channels: it is damaged",
                                                             p, channels_.size(), metadata_.channels));
     }
+    // The pipeline's settings (written since replay came): all of them, or the file is damaged.
+    if (!estimation_value.empty() || !estimation_text.empty()) {
+      const auto value = [&](const char* key) {
+        const auto it = estimation_value.find(key);
+        if (it == estimation_value.end()) {
+          throw SessionFileError(Problem::kDamaged, fmt::format("{}: its metadata has the pipeline's settings without "
+                                                                "'{}': it is damaged or was changed by another program",
+                                                                p, key));
+        }
+        return it->second;
+      };
+      SessionEstimation e;
+      e.nominal_sample_period_s = value("nominal_sample_period_s");
+      e.fdi.p_fa = value("fdi_p_fa");
+      e.fdi.cusum_drift = value("fdi_cusum_drift");
+      e.fdi.cusum_rate = value("fdi_cusum_rate");
+      e.fdi.window = static_cast<int>(value("fdi_window"));
+      e.fdi.p_isolate = value("fdi_p_isolate");
+      e.fdi.isolation_margin = value("fdi_isolation_margin");
+      e.fdi.p_clear = value("fdi_p_clear");
+      e.fdi.confirm_samples = static_cast<int>(value("fdi_confirm_samples"));
+      e.fdi.noise_correlation = value("fdi_noise_correlation");
+      e.fdi_excludes = value("fdi_excludes") != 0.0;
+      e.truth_offsets.roll_rad = value("truth_offset_roll_rad");
+      e.truth_offsets.pitch_rad = value("truth_offset_pitch_rad");
+      const std::optional<Mat3> R_BtoT = matrix_from_text(estimation_text["truth_R_BtoT"]);
+      if (!R_BtoT) {
+        throw SessionFileError(Problem::kDamaged, fmt::format("{}: its metadata 'truth_R_BtoT' is '{}', not 9 numbers: "
+                                                              "it is damaged or was changed by another program",
+                                                              p, estimation_text["truth_R_BtoT"]));
+      }
+      e.truth_R_BtoT = *R_BtoT;
+      const int n = metadata_.channels;
+      e.noise_R_m2ps4 = MatNN::Constant(n, n, std::numeric_limits<double>::quiet_NaN());
+      int entries = 0;
+      if (has_table(db_, "channel_noise")) {
+        Stmt q(db_, "SELECT row, col, r_m2ps4 FROM channel_noise");
+        if (!q.ok()) fail("reading its channel noise");
+        while ((rc = q.step()) == SQLITE_ROW) {
+          const std::int64_t r = sqlite3_column_int64(q.get(), 0);
+          const std::int64_t col = sqlite3_column_int64(q.get(), 1);
+          if (r >= 0 && r < n && col >= 0 && col < n) {
+            e.noise_R_m2ps4(r, col) = column_real(q.get(), 2);
+            ++entries;
+          }
+        }
+        if (rc != SQLITE_DONE) fail("reading its channel noise");
+      }
+      if (entries != n * n || !e.noise_R_m2ps4.allFinite()) {
+        throw SessionFileError(Problem::kDamaged, fmt::format("{}: its channel_noise table holds {} of the {} entries "
+                                                              "of R for {} channels: it is damaged",
+                                                              p, entries, n * n, n));
+      }
+      metadata_.estimation = std::move(e);
+    }
+    has_polls_ = has_table(db_, "table_polls");
     // Calibrations.
     Stmt k(db_, "SELECT t_s, source, path, description, file_text FROM calibration ORDER BY id");
     if (!k.ok()) fail("reading its calibration");
@@ -975,6 +1144,7 @@ SessionCounts SessionFileReader::counts() const {
   n.events = count("events");
   n.table_states = count("table_states");
   n.link_stats = count("link_stats");
+  n.table_polls = has_polls_ ? count("table_polls") : 0;
   return n;
 }
 
@@ -1108,6 +1278,26 @@ std::vector<RecordedTableState> SessionFileReader::table_states() const {
     out.push_back(t);
   }
   if (rc != SQLITE_DONE) fail("reading its table states");
+  return out;
+}
+
+std::vector<TablePoll> SessionFileReader::table_polls() const {
+  std::vector<TablePoll> out;
+  if (!has_polls_) return out;
+  Stmt s(db_, "SELECT host_time_ns, polled, at_rest, actual_roll_rad, actual_pitch_rad FROM table_polls ORDER BY id");
+  if (!s.ok()) fail("reading its table polls");
+  int rc = 0;
+  while ((rc = s.step()) == SQLITE_ROW) {
+    sqlite3_stmt* q = s.get();
+    TablePoll p;
+    p.time_ns = sqlite3_column_int64(q, 0);
+    p.gap = sqlite3_column_int(q, 1) == 0;
+    p.at_rest = sqlite3_column_int(q, 2) != 0;
+    p.roll_rad = sqlite3_column_double(q, 3);
+    p.pitch_rad = sqlite3_column_double(q, 4);
+    out.push_back(p);
+  }
+  if (rc != SQLITE_DONE) fail("reading its table polls");
   return out;
 }
 

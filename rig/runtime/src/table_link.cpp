@@ -4,6 +4,7 @@
 #include <future>
 #include <utility>
 
+#include "redlab/rig/replay_source.hpp"
 #include "redlab/rig/sample_source.hpp"
 #include "redlab/rig/table_kinematics.hpp"
 #include "redlab/rig/table_registers.hpp"
@@ -72,6 +73,25 @@ void TableTrack::push(std::int64_t time_ns, const TableStatus& status) noexcept 
 }
 
 void TableTrack::push_gap(std::int64_t time_ns) noexcept { write(time_ns, 0.0, 0.0, kGap); }
+
+void TableTrack::push(const TablePoll& poll) noexcept {
+  if (poll.gap) {
+    push_gap(poll.time_ns);
+  } else {
+    write(poll.time_ns, poll.roll_rad, poll.pitch_rad, poll.at_rest ? kAtRest : 0U);
+  }
+}
+
+bool TableTrack::poll(std::uint64_t index, TablePoll& out) const noexcept {
+  Poll p{};
+  if (index >= count() || !read(index, p)) return false;
+  out.time_ns = p.time_ns;
+  out.gap = (p.flags & kGap) != 0U;
+  out.at_rest = (p.flags & kAtRest) != 0U;
+  out.roll_rad = p.roll_rad;
+  out.pitch_rad = p.pitch_rad;
+  return true;
+}
 
 bool TableTrack::read(std::uint64_t index, Poll& out) const noexcept {
   const Entry& e = entries_[static_cast<std::size_t>(index % kCapacity)];
@@ -149,6 +169,11 @@ TableTruth TableTrack::newest() const noexcept {
 TableLink::TableLink(TableLinkConfig config)
     : Component("tilt table"), config_(std::move(config)), track_(config_.R_BtoT, config_.offsets) {
   view_.endpoint = describe(config_.controller.link);
+  if (config_.replay) config_.replay->attach(track_);
+}
+
+std::int64_t TableLink::now_ns() const noexcept {
+  return config_.replay ? config_.replay->now_ns() : monotonic_now_ns();
 }
 
 TableLink::~TableLink() { on_deactivate(); }
@@ -171,6 +196,7 @@ Transition TableLink::on_configure() {
 }
 
 Transition TableLink::on_activate() {
+  if (config_.replay) return Transition::success();  // nothing to connect to: the recording feeds the track
   controller_ = std::make_unique<TableController>(config_.controller);
   {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -224,12 +250,19 @@ void TableLink::on_deactivate() noexcept {
 void TableLink::on_cleanup() noexcept {}
 
 void TableLink::request(TableRequest r) {
+  if (config_.replay) {
+    report(r.command_id, TableOutcomeKind::kRefused, r.label,
+           "the table is played back from " + config_.replay->path().string() +
+               ": a recording cannot be moved (replay takes no table commands)",
+           now_ns());
+    return;
+  }
   if (state() != ComponentState::kActive) {
     const std::string why = error();
     report(r.command_id, TableOutcomeKind::kRefused, r.label,
            std::string("the tilt table is not connected (link ") + to_string(state()) +
                (why.empty() ? std::string(")") : ": " + why + ")"),
-           monotonic_now_ns());
+           now_ns());
     return;
   }
   {
@@ -240,6 +273,7 @@ void TableLink::request(TableRequest r) {
 }
 
 TableView TableLink::view() const {
+  if (config_.replay) return config_.replay->table_view();
   std::lock_guard<std::mutex> lock(mutex_);
   return view_;
 }

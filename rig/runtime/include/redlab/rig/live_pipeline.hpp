@@ -8,7 +8,9 @@
 ///               every decoded RawSample into a bounded single-producer single-consumer ring
 ///               (preallocated, `queue_capacity` slots). A full ring drops the NEW set and
 ///               counts it (queue_overflows): the reader never blocks, never waits on the
-///               processing thread or on any consumer. It also copies the source's counters into
+///               processing thread or on any consumer. The one exception is a source that
+///               can hold its sets back (SampleSource::waits_for_room(): a recording being
+///               replayed): then the reader waits for room, so that nothing is dropped. It also copies the source's counters into
 ///               atomics after every read, so link_stats() is current even while no set arrives.
 ///   processing  pops sets in order; converts counts to m/s² with the calibration in force
 ///               (per channel y = scale·(counts − offset); nominal until set_calibration());
@@ -267,6 +269,7 @@ class LivePipeline {
   PipelineSnapshot work_{};  ///< the processing thread's snapshot under construction
   estimators::Measurement measurement_;  ///< the processing thread's calibrated readings
   bool callback_failed_{false};  ///< on_snapshot threw in this run (processing thread)
+  bool back_pressure_{false};    ///< the source waits_for_room() (set by start(), read by both threads)
   bool have_previous_time_{false};
   std::uint64_t previous_device_time_us_{0};
   std::array<NominalConversion, kMaxChannels> active_conversion_{};

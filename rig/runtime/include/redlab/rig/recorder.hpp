@@ -2,7 +2,10 @@
 /// The recorder: one more consumer of the Session (session.hpp) that writes the session to a
 /// session file (session_file.hpp, rig/docs/session-file.md) on a thread of its own. It takes
 /// every raw sample set from a SampleTap (sample_tap.hpp), the new events from events_since(),
-/// and the table's state and the link counters from snapshot(), and commits them in batches.
+/// every poll of the table with its stamp from the table's track (TableTrack, read lock-free),
+/// the table's state and the link counters from snapshot(), and commits them in batches; the
+/// pipeline's settings (SessionEstimation) go into the file when it is created, so that a replay
+/// rebuilds the same pipeline and the same truth.
 ///
 /// Promises:
 ///   - Every set the tap delivers is written, in order; a batch is committed at most
@@ -173,6 +176,8 @@ class Recorder {
   std::uint64_t events_seen_{0};
   std::uint64_t dropped_reported_{0};
   std::uint64_t sets_added_{0};  ///< sets written into batches, committed or not
+  std::vector<TablePoll> polls_;
+  std::uint64_t next_poll_{0};  ///< the table track's next entry to write
   bool have_table_{false};
   std::uint64_t last_polls_{0};
   bool last_connected_{false};

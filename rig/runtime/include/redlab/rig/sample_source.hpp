@@ -203,6 +203,11 @@ class SampleSource {
   [[nodiscard]] virtual const std::string& device() const noexcept = 0;
   /// The most recent failure of the transport; ok() if none.
   [[nodiscard]] virtual const daq::Error& last_error() const noexcept = 0;
+  /// True for a source that can hold its sets back (a recording, replay_source.hpp): the
+  /// pipeline's reader then waits for room in its ring instead of dropping a set (back-pressure,
+  /// so a replay as fast as possible loses nothing). A live board cannot wait: false, and a full
+  /// ring drops the new set (LinkStats::queue_overflows).
+  [[nodiscard]] virtual bool waits_for_room() const noexcept { return false; }
 };
 
 /// Sample sets over a serial link (daq::SerialPort) in the version-1 serial framing

@@ -58,6 +58,8 @@
 
 namespace redlab::rig {
 
+class ReplayFeed;
+
 /// How long events wait before they enter the log, so that late reporters stay in time order.
 inline constexpr std::chrono::milliseconds kEventHold{250};
 
@@ -84,6 +86,17 @@ struct SessionConfig {
   std::string calibration_text;
   /// Sample rate the board is configured for (Hz); 0 when not known.
   double rate_Hz{0.0};
+  /// A recorded session played back instead of a board and a table (replay_source.hpp;
+  /// session_replay.hpp makes the whole config): the pipeline reads the recorded sets, the
+  /// table's track is fed the recorded polls, and the session clock is the recording's (events,
+  /// commands and snapshots are stamped on it). Needs no simulated rig (one given is ignored);
+  /// null for a live bench. A feed is one replay: give each Session a config of its own.
+  std::shared_ptr<ReplayFeed> replay;
+  /// Called on the processing thread with every processed set's snapshot, after the Session's
+  /// own bookkeeping (statistics, taps): all six estimates and the detector's result of every
+  /// set, for a consumer that must see each one (a test comparing a replay with its live run).
+  /// It delays the next set, so it must not block, lock or allocate. Null: none.
+  std::function<void(const PipelineSnapshot&)> on_processed;
 };
 
 enum class CommandStatus : std::uint8_t { kPending, kOk, kRefused, kFailed };
@@ -163,7 +176,8 @@ class Session {
   /// Appends the events with seq > `after` to `out`; returns the newest seq (== after if none).
   std::uint64_t events_since(std::uint64_t after, std::vector<SessionEvent>& out) const;
 
-  /// Seconds on the session clock (0 before start()).
+  /// Seconds on the session clock (0 before start()); in a replay, the recorded session time of
+  /// the newest set processed.
   [[nodiscard]] double now_s() const noexcept;
   /// Session seconds of a CLOCK_MONOTONIC time.
   [[nodiscard]] double to_session_s(std::int64_t monotonic_ns) const noexcept;
@@ -204,6 +218,8 @@ class Session {
   void check_components();
   void bring_up(Component& c, std::vector<std::string>& failures);
   Component* component_named(const std::string& which);
+  /// CLOCK_MONOTONIC now, or the replay's clock in a replay: the time events are stamped with.
+  [[nodiscard]] std::int64_t clock_ns() const noexcept;
 
   SessionConfig config_;
   std::atomic<std::int64_t> t0_ns_{0};

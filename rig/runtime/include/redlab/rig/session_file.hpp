@@ -41,6 +41,8 @@
 #include <vector>
 
 #include "redlab/daq/raw_sample.hpp"
+#include "redlab/estimators/fdi.hpp"
+#include "redlab/estimators/table_offsets.hpp"
 #include "redlab/estimators/types.hpp"
 #include "redlab/rig/accel_channel.hpp"
 #include "redlab/rig/run_stats.hpp"
@@ -91,6 +93,28 @@ class SessionFileError : public std::runtime_error {
 /// "not a session", "newer schema", "damaged".
 const char* to_string(SessionFileError::Problem problem) noexcept;
 
+/// What the estimators, the detector and the truth were given beyond the `channels` table, so
+/// that a replay rebuilds the very pipeline the session ran (replay_source.hpp): metadata keys
+/// `nominal_sample_period_s`, `fdi_*`, `truth_*` and the table `channel_noise`. Written by the
+/// recorder since the replay came; a file written before has none of them (schema 1 either way:
+/// they add to it without changing any meaning).
+struct SessionEstimation {
+  /// The channel noise covariance R the estimators and the detector used ((m/s²)², n×n).
+  MatNN noise_R_m2ps4;
+  /// dt of the first set and whenever the board's clock does not advance (s).
+  double nominal_sample_period_s{0.0};
+  /// The detector's options (FdiOptions: p_fa, CUSUM, window, isolation, clearing, ρ).
+  estimators::FdiOptions fdi{};
+  /// BankOptions::fdi_excludes: an isolated sensor leaves the estimates.
+  bool fdi_excludes{true};
+  /// The truth's mounting (TableLinkConfig::R_BtoT) and table offsets (TableLinkConfig::offsets).
+  Mat3 truth_R_BtoT{Mat3::Identity()};
+  estimators::TableOffsets truth_offsets{};
+};
+
+/// The estimation settings of `config`'s pipeline and table: what SessionEstimation records.
+SessionEstimation session_estimation(const SessionConfig& config);
+
 /// Who, what and when: the `metadata` table (key, value).
 struct SessionMetadata {
   std::string lab;
@@ -113,6 +137,8 @@ struct SessionMetadata {
   /// The recording began before the session's first sample set (it holds every one of them).
   bool recorded_from_start{false};
   std::string command_line;        ///< what started the recording, for the record; may be ""
+  /// The pipeline's settings (SessionEstimation); none in a file written before they were kept.
+  std::optional<SessionEstimation> estimation;
 };
 
 /// The conversion the session used: the `calibration` table.
@@ -199,6 +225,7 @@ struct SessionCounts {
   std::uint64_t events{0};
   std::uint64_t table_states{0};
   std::uint64_t link_stats{0};
+  std::uint64_t table_polls{0};  ///< 0 in a file written before polls were kept
 };
 
 /// The recorded sets' extent: first and last by recording order.
@@ -244,6 +271,8 @@ class SessionFileWriter {
   void add_sets(std::span<const daq::RawSample> sets);
   void add_event(const RecordedEvent& e);
   void add_table_state(const RecordedTableState& s);
+  /// Appends the table link's polls (TableTrack entries: every poll and gap, in time order).
+  void add_table_polls(std::span<const TablePoll> polls);
   void add_link_stats(const RecordedLinkStats& s);
   /// Sets (or replaces) one metadata value in the open batch, e.g. end_utc at the end.
   void set_metadata(const std::string& key, const std::string& value);
@@ -282,6 +311,7 @@ class SessionFileWriter {
   sqlite3_stmt* insert_event_{nullptr};
   sqlite3_stmt* insert_table_{nullptr};
   sqlite3_stmt* insert_link_{nullptr};
+  sqlite3_stmt* insert_poll_{nullptr};
   sqlite3_stmt* upsert_meta_{nullptr};
   bool in_batch_{false};
   SessionCounts pending_{};
@@ -321,6 +351,10 @@ class SessionFileReader {
   [[nodiscard]] std::vector<RecordedEvent> events() const;
   [[nodiscard]] std::vector<RecordedTableState> table_states() const;
   [[nodiscard]] std::vector<RecordedLinkStats> link_stats() const;
+  /// Every poll of the table link with its stamp, in time order; empty for a file written before
+  /// polls were kept (has_table_polls() false).
+  [[nodiscard]] std::vector<TablePoll> table_polls() const;
+  [[nodiscard]] bool has_table_polls() const noexcept { return has_polls_; }
 
  private:
   [[noreturn]] void fail(const char* doing) const;
@@ -328,6 +362,7 @@ class SessionFileReader {
   std::filesystem::path path_;
   sqlite3* db_{nullptr};
   int schema_version_{0};
+  bool has_polls_{false};
   SessionMetadata metadata_;
   std::vector<SessionCalibration> calibrations_;
   std::vector<SessionChannel> channels_;

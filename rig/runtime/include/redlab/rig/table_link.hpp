@@ -23,7 +23,8 @@
 /// (bounded by the link's connect timeout) and starts the thread — a table that cannot be
 /// reached fails the activation. Recovery: once active, a lost connection is retried by the
 /// thread itself once a second (events "link lost" / "link restored"); a failed activation is
-/// retried by the Session every 2 s.
+/// retried by the Session every 2 s. Played back (TableLinkConfig::replay), activate() starts
+/// nothing and the link stays active: there is nothing to lose.
 
 #include <array>
 #include <atomic>
@@ -32,6 +33,7 @@
 #include <cstdint>
 #include <deque>
 #include <functional>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -44,6 +46,8 @@
 #include "redlab/rig/table_controller.hpp"
 
 namespace redlab::rig {
+
+class ReplayFeed;
 
 /// One thing to make the table do.
 struct TableRequest {
@@ -94,7 +98,18 @@ struct TableTruth {
   Vec3 f_inB{Vec3::Zero()};  ///< specific force a resting block measures at those angles (m/s²)
 };
 
-/// The recent polled states, written by the table thread and read lock-free by any thread.
+/// One entry of a TableTrack, as the truth uses it: what the recorder writes out for every poll
+/// (the session file's `table_polls`) and what a replay pushes back (TableTrack::push(TablePoll)).
+struct TablePoll {
+  std::int64_t time_ns{0};  ///< the poll's stamp: CLOCK_MONOTONIC (ns) at the midpoint of request and reply
+  bool gap{false};          ///< the link was down: no state, no truth across it
+  bool at_rest{false};      ///< homed, in position, not moving or homing, no e-stop or fault
+  double roll_rad{0.0};     ///< actual angles (rad); 0 for a gap
+  double pitch_rad{0.0};
+};
+
+/// The recent polled states, written by one thread (the table thread; in a replay, the pipeline's
+/// processing thread) and read lock-free by any thread.
 class TableTrack {
  public:
   static constexpr int kCapacity = 128;  ///< 6.4 s of polls at 50 ms
@@ -108,6 +123,18 @@ class TableTrack {
   void push(std::int64_t time_ns, const TableStatus& status) noexcept;
   /// Table thread: the link is down; samples after `time_ns` have no truth until a new poll.
   void push_gap(std::int64_t time_ns) noexcept;
+  /// The writer: appends an entry as a recording holds it (its time, flags and angles exactly);
+  /// the specific force is computed from the angles as push() does.
+  void push(const TablePoll& poll) noexcept;
+  /// Entries pushed so far (polls and gaps).
+  [[nodiscard]] std::uint64_t count() const noexcept { return count_.load(std::memory_order_acquire); }
+  /// Entry `index` (0-based, < count()) into `out`. False when it is no longer held (more than
+  /// kCapacity − 1 newer ones were pushed: lapped()) or was being rewritten at that moment.
+  bool poll(std::uint64_t index, TablePoll& out) const noexcept;
+  /// True when entry `index` has been overwritten by newer ones.
+  [[nodiscard]] bool lapped(std::uint64_t index) const noexcept {
+    return count() - index > static_cast<std::uint64_t>(kCapacity - 1);
+  }
   /// Time of the newest poll (CLOCK_MONOTONIC ns), or INT64_MIN before the first.
   [[nodiscard]] std::int64_t newest_ns() const noexcept { return newest_ns_.load(std::memory_order_acquire); }
   /// The table at `time_ns`: interpolated between the bracketing polls (see the header comment).
@@ -163,6 +190,12 @@ struct TableLinkConfig {
   /// Called on the table thread with every outcome and event, at the moment it happened. Must not
   /// block (the Session pushes it into its event queue).
   std::function<void(TableOutcome)> on_outcome;
+  /// Set: the table is played back from a recording (replay_source.hpp) instead of reached over
+  /// Modbus. The link then connects to nothing and runs no thread: its track is fed with the
+  /// recorded polls by the replay (on the pipeline's processing thread, each up to the sample set
+  /// being processed), its view shows the recorded table state at the replay's clock, and every
+  /// request is refused (a recording cannot be moved).
+  std::shared_ptr<ReplayFeed> replay;
 };
 
 class TableLink final : public Component {
@@ -189,6 +222,8 @@ class TableLink final : public Component {
   void report(std::uint64_t id, TableOutcomeKind kind, const std::string& label, std::string text,
               std::int64_t time_ns);
   void poll_once();
+  /// CLOCK_MONOTONIC now, or the replay's clock when played back.
+  [[nodiscard]] std::int64_t now_ns() const noexcept;
 
   TableLinkConfig config_;
   TableTrack track_;
