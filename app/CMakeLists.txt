@@ -25,6 +25,8 @@ target_sources(redlab_app PRIVATE
   run/dashboard.cpp
   run/table_text.cpp
   run/terminal.cpp)
+# -- reports: what the study's report and the session report share (numbers, files, plots) --
+target_sources(redlab_app PRIVATE report/report_files.cpp report/report_plots.cpp)
 # -- study --
 target_sources(redlab_app PRIVATE study_command.cpp study/report.cpp)
 target_link_libraries(redlab_app PRIVATE redlab::gui)
@@ -38,3 +40,7 @@ target_sources(redlab_app PRIVATE noise_command.cpp)
 target_sources(redlab_app PRIVATE record_command.cpp)
 # -- replay --
 target_sources(redlab_app PRIVATE replay_command.cpp)
+# -- report --
+target_sources(redlab_app PRIVATE report_command.cpp report/session_report_writer.cpp)
+# -- export --
+target_sources(redlab_app PRIVATE export_command.cpp)

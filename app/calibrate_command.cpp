@@ -36,6 +36,7 @@
 #include "redlab/rig/table_text.hpp"
 #include "redlab/rig/toml_writing.hpp"
 #include "run/terminal.hpp"
+#include "version_line.hpp"
 
 namespace redlab::app {
 namespace {
@@ -427,6 +428,8 @@ ExitCode calibrate(const CalibrateArgs& a) {
   }
   if (!started.ok()) std::printf("%s; the wizard waits for the table\n", started.message.c_str());
   std::printf("source: %s\n", session.config().source_text.c_str());
+  std::printf("version: %s\n",
+              version_and_seed(a.rig_opt->count() == 0 ? std::optional<std::uint64_t>(a.seed) : std::nullopt).c_str());
   if (recorder) {
     recorder->start();
     std::printf("recording the calibration's session to %s\n", a.record.c_str());

@@ -23,6 +23,10 @@ void add_all_commands(CLI::App& app) {
   add_session_command(app);
   // -- replay --
   add_replay_command(app);
+  // -- report --
+  add_report_command(app);
+  // -- export --
+  add_export_command(app);
 }
 
 }  // namespace redlab::app

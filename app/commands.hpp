@@ -54,6 +54,14 @@ void add_session_command(CLI::App& app);
 /// `redlab replay FILE ...`: a session file through the live pipeline, as recorded or as a what-if (app/docs/replay.md).
 void add_replay_command(CLI::App& app);
 
+// -- report --
+/// `redlab report FILE --out DIR`: a session file written up against the table's truth (app/docs/report.md).
+void add_report_command(CLI::App& app);
+
+// -- export --
+/// `redlab export FILE --csv DIR | --mat OUT.mat`: a session file as CSV files or a MATLAB file (app/docs/export.md).
+void add_export_command(CLI::App& app);
+
 /// Builds the whole command line.
 void add_all_commands(CLI::App& app);
 

@@ -39,6 +39,7 @@
 #include "redlab/rig/table_text.hpp"
 #include "redlab/rig/toml_writing.hpp"
 #include "run/terminal.hpp"
+#include "version_line.hpp"
 
 namespace redlab::app {
 namespace {
@@ -637,6 +638,8 @@ ExitCode noise(const NoiseArgs& a) {
   }
   std::printf("source: %s\ncalibration: %s\n", session.config().source_text.c_str(),
               session.config().calibration_text.c_str());
+  std::printf("version: %s\n",
+              version_and_seed(pv.simulated ? std::optional<std::uint64_t>(pv.seed) : std::nullopt).c_str());
   if (!started.ok()) std::printf("%s; the capture waits for the table\n", started.message.c_str());
   std::printf("capturing %s s of still data from %d channels\n", number_text(a.seconds).c_str(), C);
   std::fflush(stdout);

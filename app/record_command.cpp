@@ -261,6 +261,8 @@ struct SessionSummary {
   std::uintmax_t bytes{0};
   bool closed{false};
   std::string calibration;
+  /// link_stats counters the file predates (SessionFileReader::missing_link_counters()).
+  std::vector<std::string> missing_counters;
   [[nodiscard]] bool sound() const { return integrity == std::vector<std::string>{"ok"}; }
   [[nodiscard]] double duration_s() const {
     return span.empty ? 0.0 : static_cast<double>(span.last_host_ns - span.first_host_ns) * 1e-9;
@@ -276,6 +278,7 @@ SessionSummary summarise(const fs::path& path) {
   s.integrity = r.integrity_check();
   s.bytes = file_bytes(path);
   s.closed = r.closed();
+  s.missing_counters = r.missing_link_counters();
   if (!r.calibrations().empty()) {
     const rig::SessionCalibration& c = r.calibrations().front();
     s.calibration = c.source == rig::SessionCalibration::Source::kFile
@@ -325,6 +328,12 @@ ExitCode session_info(const std::string& file) {
   std::printf("events: %llu  table states: %llu  link stats: %llu\n", static_cast<unsigned long long>(s.counts.events),
               static_cast<unsigned long long>(s.counts.table_states),
               static_cast<unsigned long long>(s.counts.link_stats));
+  if (!s.missing_counters.empty()) {
+    std::string names;
+    for (const std::string& c : s.missing_counters) names += (names.empty() ? "'" : ", '") + c + "'";
+    std::printf("note: written before the link counter%s %s existed: absent, read as 0\n",
+                s.missing_counters.size() == 1 ? "" : "s", names.c_str());
+  }
   std::printf("integrity: %s\n", integrity_text(s).c_str());
   std::fflush(stdout);
   return s.sound() ? kExitOk : kExitFailure;

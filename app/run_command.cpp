@@ -25,12 +25,14 @@
 #include "redlab/rig/plan_file.hpp"
 #include "redlab/rig/recorder.hpp"
 #include "redlab/rig/rig_file.hpp"
+#include "redlab/rig/sensor_faults.hpp"
 #include "redlab/rig/session.hpp"
 #include "redlab/rig/session_setup.hpp"
 #include "redlab/rig/table_profile.hpp"
 #include "redlab/rig/table_text.hpp"
 #include "run/dashboard.hpp"
 #include "run/terminal.hpp"
+#include "version_line.hpp"
 
 namespace redlab::app {
 namespace {
@@ -41,6 +43,11 @@ constexpr std::chrono::milliseconds kFramePeriod{100};
 constexpr double kKeyStep_rad = 5.0 * kDegToRad;
 /// Longest note typed on the dashboard (bytes).
 constexpr std::size_t kMaxNoteBytes = 400;
+/// A run that has processed no sample set this long after the board's link came up ends with
+/// exit 3 (s). A board streams from power-up, and the simulated rig's first set comes one period
+/// after it is ready (0.1 s at its slowest 10 Hz): 5 s is 50 periods at 10 Hz, and leaves room
+/// for a machine so loaded that it schedules the reader late.
+constexpr double kFirstSetTimeout_s = 5.0;
 
 struct RunArgs {
   std::string rig;
@@ -77,6 +84,72 @@ constexpr FaultPreset kFaultCycle[] = {
 };
 constexpr std::size_t kFaultCycleSize = sizeof(kFaultCycle) / sizeof(kFaultCycle[0]);
 
+/// What a dashboard key does.
+enum class RunKeyAction : std::uint8_t {
+  kRollMinus, kRollPlus, kPitchPlus, kPitchMinus, kHome, kStop, kEStop, kReset, kSelect, kFault, kClear,
+  kReadmit, kReadmitAll, kReadings, kNote, kQuit,
+};
+
+/// One dashboard key. Keys::handle() dispatches through kRunKeyBindings and `redlab run --help`
+/// lists it (run_help_footer), so the help names exactly the keys the dashboard has.
+struct RunKeyBinding {
+  Key key;           ///< Key::kChar for a character
+  char ch;           ///< with Key::kChar: the character; '1' stands for 1 … 9 (kSelect)
+  RunKeyAction action;
+  const char* name;  ///< as the help prints it; nullptr: not listed (an alias of the line before)
+  const char* help;  ///< what it does
+};
+constexpr RunKeyBinding kRunKeyBindings[] = {
+    {Key::kLeft, '\0', RunKeyAction::kRollMinus, "←", "roll one step down from the current target"},
+    {Key::kRight, '\0', RunKeyAction::kRollPlus, "→", "roll one step up"},
+    {Key::kUp, '\0', RunKeyAction::kPitchPlus, "↑", "pitch one step up"},
+    {Key::kDown, '\0', RunKeyAction::kPitchMinus, "↓", "pitch one step down"},
+    {Key::kChar, 'h', RunKeyAction::kHome, "h", "home the table"},
+    {Key::kChar, 's', RunKeyAction::kStop, "s", "stop the table; it holds where it is"},
+    {Key::kChar, 'e', RunKeyAction::kEStop, "e", "latch the table's emergency stop"},
+    {Key::kChar, 'r', RunKeyAction::kReset, "r", "reset the emergency stop and latched faults"},
+    {Key::kChar, '1', RunKeyAction::kSelect, "1-9", "select a sensor"},
+    {Key::kChar, 'f', RunKeyAction::kFault, "f",
+     "simulated rig: clear the selected sensor, then inject the next fault of its own cycle"},
+    {Key::kChar, 'c', RunKeyAction::kClear, "c",
+     "simulated rig: clear the selected sensor's faults (it stays excluded until re-admitted)"},
+    {Key::kChar, 'a', RunKeyAction::kReadmit, "a", "re-admit the selected sensor (readmit N)"},
+    {Key::kChar, 'A', RunKeyAction::kReadmitAll, "A", "re-admit every excluded sensor (readmit all)"},
+    {Key::kChar, 'p', RunKeyAction::kReadings, "p", "show or hide the readings panel (counts and m/s² per channel)"},
+    {Key::kChar, 'n', RunKeyAction::kNote, "n", "with --record: type a note (Enter saves it, Esc drops it)"},
+    {Key::kChar, 'q', RunKeyAction::kQuit, "q", "quit (Ctrl-C too)"},
+    {Key::kChar, 'Q', RunKeyAction::kQuit, nullptr, ""},
+};
+
+/// The binding of a key press, or nullptr for a key the dashboard does not use.
+const RunKeyBinding* run_key_binding(const KeyPress& k) {
+  const bool digit = k.key == Key::kChar && k.ch >= '1' && k.ch <= '9';
+  for (const RunKeyBinding& b : kRunKeyBindings) {
+    if (b.key == k.key && (k.key != Key::kChar || b.ch == (digit ? '1' : k.ch))) return &b;
+  }
+  return nullptr;
+}
+
+/// The end of `redlab run --help`: the fault kinds of the command language (rig::kFaultWordList,
+/// the list its parser refuses an unknown kind with), the dashboard's keys (kRunKeyBindings) and
+/// the `f` key's cycle (kFaultCycle).
+std::string run_help_footer() {
+  std::string cycle;
+  for (const FaultPreset& p : kFaultCycle) {
+    cycle += fmt::format("{}{}{}{}", cycle.empty() ? "" : ", ", p.kind, *p.value == '\0' ? "" : " ", p.value);
+  }
+  std::string text = fmt::format(
+      "Fault kinds, for --at \"T:fault SENSOR KIND [VALUE]\" (the simulated rig only):\n  {}\n"
+      "\nDashboard keys (a table step is {:g}°):\n",
+      rig::kFaultWordList, kKeyStep_rad * kRadToDeg);
+  for (const RunKeyBinding& b : kRunKeyBindings) {
+    if (b.name == nullptr) continue;
+    text += fmt::format("  {:<5} {}\n", b.name, b.help);
+    if (b.action == RunKeyAction::kFault) text += fmt::format("        ({})\n", cycle);
+  }
+  return text + "\nCommands, output and exit statuses: app/docs/run.md";
+}
+
 /// One line of the log as `redlab run` prints it ("t = 2.04 s: home: homing (table)").
 std::string event_line(const rig::Session& session, const rig::SessionEvent& e) {
   if (e.kind == rig::SessionEvent::Kind::kCommand) {
@@ -90,13 +163,67 @@ std::string event_line(const rig::Session& session, const rig::SessionEvent& e) 
   return fmt::format("t = {:.2f} s: {} ({})", e.t_s, e.text, e.source);
 }
 
-/// Everything a run prints at the end.
+/// "no sample sets received from DEVICE in N s: what arrived, what to check" (app/docs/run.md,
+/// "Exit status"): the message of a run whose board sent no valid sample set, worded from the
+/// link's counters. `rig_path` is the rig file (empty for the simulated rig).
+std::string run_no_sets_text(const rig::SessionConfig& config, const std::string& rig_path, const rig::LinkStats& link,
+                         double waited_s) {
+  const estimators::Block& block = config.pipeline.block;
+  const std::string in = fmt::format("in {:.1f} s", waited_s);
+  if (!std::holds_alternative<std::monostate>(config.sim)) {
+    return fmt::format("no sample sets received from the simulated rig's board {}: the rig started but sends nothing "
+                       "the pipeline accepts (link: {}); its own messages above say why",
+                       in, rig::link_counters_text(link));
+  }
+  if (link.frames > 0 && link.sets_rejected > 0) {
+    return fmt::format("no sample sets received {}: {} sets arrived, all with another channel count than the {} "
+                       "channels of block '{}'. Check the rig file's block ({}) against the board",
+                       in, link.sets_rejected, block.channel_count(), block.name(), rig_path);
+  }
+  if (const auto* serial = std::get_if<daq::SerialConfig>(&config.board)) {
+    if (link.bytes_read == 0) {
+      return fmt::format("no sample sets received from {} {}: not a byte arrived. Check that the board is powered "
+                         "and streaming, its cable, and that sensor_board.device in {} names its port",
+                         serial->path, in, rig_path);
+    }
+    return fmt::format("no sample sets received from {} {}: {} bytes arrived, but no valid frame (crc errors {}, "
+                       "malformed {}, oversize {}). Check that the board sends at sensor_board.baud = {} bit/s as {} "
+                       "says, and that it speaks the serial protocol (daq/docs/serial-protocol.md)",
+                       serial->path, in, link.bytes_read, link.crc_errors, link.malformed, link.oversize,
+                       serial->baud, rig_path);
+  }
+  const auto& can = std::get<rig::CanSourceConfig>(config.board);
+  if (link.can_frames_received == 0) {
+    return fmt::format("no sample sets received from CAN interface {} {}: not a frame arrived. Check that the "
+                       "interface is up at the board's bitrate (ip -details link show {}), the wiring and its "
+                       "termination, and that the board is powered",
+                       can.socket.interface, in, can.socket.interface);
+  }
+  return fmt::format("no sample sets received from CAN interface {} {}: {} CAN frames arrived, but no complete set "
+                     "(malformed {}, incomplete {}). Check sensor_board.base_id in {} (0x{:X} here) against the "
+                     "board's node, and that it speaks the CAN mapping (daq/docs/can-mapping.md)",
+                     can.socket.interface, in, link.can_frames_received, link.malformed, link.incomplete_sets,
+                     rig_path, can.base_id);
+}
+
+/// Everything a run prints at the end. `seed`: the simulated rig's (none with a rig file).
 void print_summary(const rig::RunStatsView& stats, const std::vector<rig::FdiEvent>& fdi, const rig::Session& session,
-                   const rig::LinkStats& link, double elapsed_s, int commands_sent, int commands_failed) {
+                   const rig::LinkStats& link, double elapsed_s, int commands_sent, int commands_failed,
+                   std::optional<std::uint64_t> seed) {
   const estimators::Block& block = session.block();
+  std::printf("version: %s\n", version_and_seed(seed).c_str());
   std::printf("summary: %.1f s, %llu sample sets processed (%s, %d channels, %g Hz)\n", elapsed_s,
               static_cast<unsigned long long>(link.sets_processed), block.name().c_str(), block.channel_count(),
               session.config().rate_Hz);
+  if (link.sets_processed == 0) {
+    // Figures over no sample would read as a perfect run (rms 0, a threshold at d = 0).
+    std::printf("no sample set was processed: no estimates, errors, parity or fdi figures\n");
+    std::printf("link: %s\n", rig::link_counters_text(link).c_str());
+    std::printf("commands: %d sent, %d failed\n", commands_sent, commands_failed);
+    std::printf("lost samples: %llu\n", static_cast<unsigned long long>(link.sets_lost()));
+    std::fflush(stdout);
+    return;
+  }
   std::printf("errors against the table's truth, over %llu samples with the table at rest:\n",
               static_cast<unsigned long long>(stats.samples_with_truth));
   static constexpr const char* kNames[estimators::kBankEstimatorCount] = {
@@ -406,42 +533,43 @@ struct Keys {
       (void)session.submit(std::move(c));
     };
     const int sensor = selected_sensor + 1;  // 1-based, as the commands take it
-    switch (k.key) {
-      case Key::kLeft: move_by(-kKeyStep_rad, 0.0, "←"); break;
-      case Key::kRight: move_by(kKeyStep_rad, 0.0, "→"); break;
-      case Key::kUp: move_by(0.0, kKeyStep_rad, "↑"); break;
-      case Key::kDown: move_by(0.0, -kKeyStep_rad, "↓"); break;
-      case Key::kChar: {
-        const char c = k.ch;
-        if (c == 'q' || c == 'Q') return false;
-        if (c == 'h' || c == 's' || c == 'e' || c == 'r') {
-          submit(c == 'h' ? "home" : c == 's' ? "stop" : c == 'e' ? "estop" : "reset");
-        } else if (c >= '1' && c <= '9' && c - '1' < session.block().sensor_count()) {
-          selected_sensor = c - '1';
-        } else if (c == 'f' && session.simulated()) {
+    const RunKeyBinding* b = run_key_binding(k);
+    if (b == nullptr) return true;
+    switch (b->action) {
+      case RunKeyAction::kRollMinus: move_by(-kKeyStep_rad, 0.0, b->name); break;
+      case RunKeyAction::kRollPlus: move_by(kKeyStep_rad, 0.0, b->name); break;
+      case RunKeyAction::kPitchPlus: move_by(0.0, kKeyStep_rad, b->name); break;
+      case RunKeyAction::kPitchMinus: move_by(0.0, -kKeyStep_rad, b->name); break;
+      case RunKeyAction::kHome: submit("home"); break;
+      case RunKeyAction::kStop: submit("stop"); break;
+      case RunKeyAction::kEStop: submit("estop"); break;
+      case RunKeyAction::kReset: submit("reset"); break;
+      case RunKeyAction::kSelect:
+        if (k.ch - '1' < session.block().sensor_count()) selected_sensor = k.ch - '1';
+        break;
+      case RunKeyAction::kFault:
+        if (session.simulated()) {
           std::size_t& next = fault_cycle[static_cast<std::size_t>(selected_sensor)];
           const FaultPreset& p = kFaultCycle[next];
           next = (next + 1) % kFaultCycleSize;
           submit(fmt::format("clear {}", sensor));
           submit(fmt::format("fault {} {} {}", sensor, p.kind, p.value));
-        } else if (c == 'c' && session.simulated()) {
-          submit(fmt::format("clear {}", sensor));
-        } else if (c == 'a') {
-          submit(fmt::format("readmit {}", sensor));
-        } else if (c == 'A') {
-          submit("readmit all");
-        } else if (c == 'p') {
-          show_readings = !show_readings;
-        } else if (c == 'n') {
-          if (recorder != nullptr) {
-            typing_note = true;
-          } else {
-            log.show("notes go into a recording: run with --record FILE to keep them");
-          }
         }
         break;
-      }
-      default: break;
+      case RunKeyAction::kClear:
+        if (session.simulated()) submit(fmt::format("clear {}", sensor));
+        break;
+      case RunKeyAction::kReadmit: submit(fmt::format("readmit {}", sensor)); break;
+      case RunKeyAction::kReadmitAll: submit("readmit all"); break;
+      case RunKeyAction::kReadings: show_readings = !show_readings; break;
+      case RunKeyAction::kNote:
+        if (recorder != nullptr) {
+          typing_note = true;
+        } else {
+          log.show("notes go into a recording: run with --record FILE to keep them");
+        }
+        break;
+      case RunKeyAction::kQuit: return false;
     }
     return true;
   }
@@ -553,6 +681,11 @@ ExitCode run(const RunArgs& a) {
       exit_code = kExitLink;
       break;
     }
+    if (snap.link.sets_processed == 0 && t >= kFirstSetTimeout_s) {
+      end_reason = run_no_sets_text(session.config(), a.rig, snap.link, t);
+      exit_code = kExitLink;
+      break;
+    }
     for (rig::ScheduledCommand& s : schedule) {
       if (!s.done && s.at_s <= t) {
         s.done = true;
@@ -656,9 +789,15 @@ ExitCode run(const RunArgs& a) {
     terminal->restore();
     for (const std::string& m : log.messages) std::printf("%s\n", m.c_str());
   }
-  if (!end_reason.empty()) std::fprintf(stderr, "redlab run: %s\n", end_reason.c_str());
   session.snapshot(snap);
-  print_summary(session.final_stats(), log.fdi_all, session, snap.link, elapsed_s, commands_sent, log.commands_failed);
+  // A run that ended (--duration, q, a profile played) before the first-set timeout, with no set.
+  if (snap.link.sets_processed == 0 && end_reason.empty() && exit_code == kExitOk) {
+    end_reason = run_no_sets_text(session.config(), a.rig, snap.link, elapsed_s);
+    exit_code = kExitLink;
+  }
+  if (!end_reason.empty()) std::fprintf(stderr, "redlab run: %s\n", end_reason.c_str());
+  print_summary(session.final_stats(), log.fdi_all, session, snap.link, elapsed_s, commands_sent, log.commands_failed,
+                simulated ? std::optional<std::uint64_t>(a.seed) : std::nullopt);
   if (recorded) {
     if (recorded->state == rig::RecorderState::kFailed && !recording_failed) std::printf("%s\n", recorded->message.c_str());
     std::printf("recorded %s: %llu sets in %llu batches, %llu events; dropped by the recorder %llu (at most %llu of %zu "
@@ -719,6 +858,7 @@ void add_run_command(CLI::App& app) {
       "play a table profile: the positions and dwells of a plan file (rig/docs/plan-file.md); without --duration "
       "the run ends when it has played");
   args->rig_opt->excludes(args->block_opt)->excludes(args->rate_opt)->excludes(args->seed_opt)->excludes(spread)->excludes(nominal)->excludes(tilt);
+  cmd->footer(run_help_footer());
   cmd->callback([args] { run_subcommand("run", [&] { return run(*args); }); });
 }
 

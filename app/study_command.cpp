@@ -3,6 +3,8 @@
 // in app/study/report.cpp; the options and outputs are specified in app/docs/study.md.
 #include <chrono>
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <memory>
 #include <optional>
 #include <stdexcept>
@@ -18,6 +20,7 @@
 #include "redlab/estimators/study_claims.hpp"
 #include "redlab/rig/study_file.hpp"
 #include "study/report.hpp"
+#include "version_line.hpp"
 
 namespace redlab::app {
 namespace {
@@ -39,6 +42,38 @@ void list_studies() {
   }
 }
 
+/// Refuses an --out DIR the report cannot be written to, before the Monte Carlo runs start (a
+/// study may take minutes): DIR is created as write_study_report() would, and a file is created
+/// and removed in it. A real write, not access(2): it also catches a read-only file system, and
+/// a directory that root may write only in name (/proc). Throws CommandError(1) naming DIR.
+void study_check_out_dir(const std::filesystem::path& dir) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (fs::exists(dir, ec) && !fs::is_directory(dir, ec)) {
+    throw CommandError(kExitFailure, fmt::format("--out {}: is a file; give --out a directory for report.md, the "
+                                                 "tables and the plots (nothing was computed)",
+                                                 dir.string()));
+  }
+  fs::create_directories(dir, ec);
+  if (ec) {
+    throw CommandError(kExitFailure, fmt::format("--out {}: cannot create the directory ({}); choose a directory "
+                                                 "you can write to (nothing was computed)",
+                                                 dir.string(), ec.message()));
+  }
+  const fs::path probe = dir / ".redlab-study-write-check.tmp";
+  bool written = false;
+  {
+    std::ofstream out(probe, std::ios::binary | std::ios::trunc);
+    written = out && (out << "x") && out.flush();
+  }
+  fs::remove(probe, ec);
+  if (!written) {
+    throw CommandError(kExitFailure, fmt::format("--out {}: cannot write a file in this directory; choose a "
+                                                 "directory you can write to (nothing was computed)",
+                                                 dir.string()));
+  }
+}
+
 void run(const StudyArgs& args) {
   if (args.list) {
     if (!args.study.empty() || !args.out.empty()) {
@@ -51,7 +86,12 @@ void run(const StudyArgs& args) {
     throw UsageError("give a study: a built-in name (redlab study --list) or a TOML file");
   }
   if (args.out.empty()) throw UsageError("give --out DIR: the directory for the report, tables and plots");
-  if (args.runs && *args.runs < 1) throw UsageError(fmt::format("--runs {} must be at least 1", *args.runs));
+  if (args.runs && *args.runs < 2) {
+    throw UsageError(fmt::format("--runs {}: give at least 2. The variances, biases and their standard errors are "
+                                 "taken across the runs of a point, and one run has no spread (--runs 4 is a quick "
+                                 "look)",
+                                 *args.runs));
+  }
   if (args.threads < 0) throw UsageError(fmt::format("--threads {} must be 0 (one per core) or more", args.threads));
 
   // A study file that is missing or malformed is a usage error (2), like every file named on the
@@ -61,6 +101,7 @@ void run(const StudyArgs& args) {
   if (args.seed) study.seed = *args.seed;
   const int threads = args.threads > 0 ? args.threads
                                        : static_cast<int>(std::max(1U, std::thread::hardware_concurrency()));
+  study_check_out_dir(args.out);
 
   std::printf("study %s: %d points x %d runs x %d samples on %d thread(s)\n", study.name.c_str(),
               study.sweep.point_count(), study.runs, study.base.samples_per_run, threads);
@@ -78,6 +119,7 @@ void run(const StudyArgs& args) {
   prov.source = builtin ? "built-in study " + args.study + " (redlab study --list)" : args.study;
   prov.command = fmt::format("redlab study {} --out {} --runs {} --seed {}", args.study, args.out,
                              study.runs, study.seed);
+  prov.header = version_and_seed(study.seed);
   prov.threads = threads;
   prov.elapsed_s = elapsed;
   std::printf("%lld sample updates in %.2f s (%.3g per second)\n",

@@ -46,6 +46,54 @@ ExitCode exit_code_of(rig::TableError e) {
   }
 }
 
+/// What failed on the link, in the words of this one-shot command. A daq message reads
+/// "<device>: <what>[: <reason>]. <advice>" (daq/errors.hpp); the controller puts
+/// "tilt table: [<request>: ]" before it. The device is left out (the caller names the endpoint), and so is
+/// the advice unless `keep_advice`: the advice of a failed request is written for a client that
+/// stays and reconnects ("Reconnecting with backoff"), while this command tries once and exits.
+std::string table_link_detail(std::string text, const std::string& device, bool keep_advice) {
+  if (text.rfind("tilt table: ", 0) == 0) text.erase(0, std::string("tilt table: ").size());
+  std::size_t from = 0;
+  if (const std::size_t at = text.find(device + ": "); !device.empty() && at != std::string::npos) {
+    text.erase(at, device.size() + 2);
+    from = at;
+  }
+  if (const std::size_t end = text.find(". ", from); !keep_advice && end != std::string::npos) text.erase(end);
+  if (!text.empty() && text.back() == '.') text.pop_back();
+  return text;
+}
+
+/// What to check when the table at `endpoint` (rig::describe(): "tcp HOST:PORT unit N" or
+/// "rtu DEVICE BAUD unit N") does not answer.
+std::string table_link_advice(const std::string& endpoint) {
+  if (endpoint.rfind("rtu ", 0) == 0) {
+    return "Check that the table is powered, the cable and the USB adapter, and the device, baud rate and unit "
+           "id (--rtu, --baud, --unit, or the rig file's [table])";
+  }
+  return "Check that the table (or `redlab sim`) is running and serves Modbus TCP there, and the host, port and "
+         "unit id (--host, --port, --unit, or the rig file's [table])";
+}
+
+/// The message of a link failure (exit 3) of this one-shot command: the table at the endpoint
+/// could not be reached (while connecting), or stopped answering a command it may or may not have
+/// carried out; what failed, what to check, and that nothing is retried.
+std::string table_link_failure(const rig::TableResult& r, const rig::TableController& controller,
+                               const std::string& endpoint, bool connected) {
+  // Opening the link failed ("tilt table: <device>: cannot connect: …"): the daq advice is about
+  // the cause (start the server, fix the host and port, join the dialout group) and stays.
+  const std::string& device = controller.link().device();
+  const bool opening = r.message.rfind("tilt table: " + device + ": ", 0) == 0;
+  const std::string detail = table_link_detail(r.message, device, opening);
+  const std::string advice = opening ? std::string() : ". " + table_link_advice(endpoint);
+  if (!connected) {
+    return fmt::format("the tilt table at {} could not be reached: {}{}; the command was not retried ({})", endpoint,
+                       detail, advice, rig::to_string(r.error));
+  }
+  return fmt::format("the tilt table at {} stopped answering: {}. It may or may not have carried out the command: "
+                     "check with `redlab table status` once it answers{}; the command was not retried ({})",
+                     endpoint, detail, advice, rig::to_string(r.error));
+}
+
 void check(const rig::TableResult& r) {
   if (!r.ok()) {
     throw CommandError(exit_code_of(r.error), fmt::format("{} ({})", r.message, rig::to_string(r.error)));
@@ -66,7 +114,18 @@ struct Connected {
   std::unique_ptr<rig::TableController> controller;
   std::string endpoint;
   std::chrono::milliseconds poll_period{};  ///< status polling interval of --wait
+  bool connected{false};  ///< connect() went through: a later link failure leaves a command's outcome unknown
 };
+
+/// check() for a command sent on `c`'s link: a link failure (no connection, the connection lost,
+/// no reply in time) gets this command's own wording (table_link_failure); a refusal or a
+/// protocol error keeps the controller's.
+void check(const Connected& c, const rig::TableResult& r) {
+  if (!r.ok() && (r.error == rig::TableError::kLink || r.error == rig::TableError::kTimeout)) {
+    throw CommandError(kExitLink, table_link_failure(r, *c.controller, c.endpoint, c.connected));
+  }
+  check(r);
+}
 
 Connected connect(const TableArgs& args) {
   Connected c;
@@ -79,7 +138,8 @@ Connected connect(const TableArgs& args) {
   c.endpoint = rig::describe(config.link);
   c.poll_period = config.poll_period;
   c.controller = std::make_unique<rig::TableController>(config);
-  check(c.controller->connect());
+  check(c, c.controller->connect());
+  c.connected = true;
   return c;
 }
 
@@ -132,7 +192,7 @@ void print_status(const rig::TableStatus& s, const rig::TableLimits& limits, con
 void run_status(const TableArgs& args) {
   Connected c = connect(args);
   rig::TableStatus s;
-  check(c.controller->poll_status(s));
+  check(c, c.controller->poll_status(s));
   print_status(s, *c.controller->limits(), c.endpoint);
 }
 
@@ -154,13 +214,13 @@ void wait_and_report(Connected& c, std::chrono::milliseconds wait, const char* w
       break;
     }
     if (!answered) {  // no reply in time, a broken connection, an invalid or exception reply
-      std::string why = c.controller->link().last_error().message;
-      if (!why.empty() && why.back() == '.') why.pop_back();
+      const daq::ModbusClient& link = c.controller->link();
+      const std::string why = table_link_detail(link.last_error().message, link.device(), false);
       throw CommandError(kExitLink, fmt::format("{}: the table stopped answering while waiting for it to be in "
-                                                "position: {}. It may still be moving: check it with `redlab table "
-                                                "status` once the link is back, and stop it (`redlab table stop`, "
-                                                "or its own emergency stop) if needed",
-                                                what, why));
+                                                "position: {} ({}). It may still be moving: check it with `redlab "
+                                                "table status` once the link is back, and stop it (`redlab table "
+                                                "stop`, or its own emergency stop) if needed. {}",
+                                                what, why, c.endpoint, table_link_advice(c.endpoint)));
     }
     if (r.error != rig::TableError::kTimeout) {
       check(r);  // e-stop, fault, stopped before the target: exit 1
@@ -175,7 +235,7 @@ void wait_and_report(Connected& c, std::chrono::milliseconds wait, const char* w
     std::this_thread::sleep_for(std::min<Clock::duration>(c.poll_period, deadline - now));
   }
   rig::TableStatus s;
-  check(c.controller->poll_status(s));
+  check(c, c.controller->poll_status(s));
   std::printf("in position: %s\n", angles_text(s.actual).c_str());
 }
 
@@ -194,7 +254,7 @@ void run_move(const TableArgs& args) {
   if (c.rig) {
     check(rig::check_rig_limits(c.rig->table, c.rig->name, target, speed_rad_s));
   }
-  check(c.controller->move_to(target, speed_rad_s));
+  check(c, c.controller->move_to(target, speed_rad_s));
   std::printf("move accepted: %s at %.2f°/s\n", angles_text(target).c_str(), speed_rad_s * kRadToDeg);
   if (wait) {
     std::fflush(stdout);  // seen at once, also through a pipe, while the wait goes on
@@ -208,7 +268,7 @@ void run_home(const TableArgs& args) {
     wait = wait_duration(args.wait_s, "--wait");
   }
   Connected c = connect(args);
-  check(c.controller->home());
+  check(c, c.controller->home());
   std::printf("homing started\n");
   if (wait) {
     std::fflush(stdout);
@@ -227,7 +287,7 @@ void as_table_command(const std::function<void()>& action) {
 template <typename Fn>
 void run_simple(const TableArgs& args, Fn fn, const char* done) {
   Connected c = connect(args);
-  check(fn(*c.controller));
+  check(c, fn(*c.controller));
   std::printf("%s\n", done);
 }
 

@@ -109,6 +109,16 @@ target_link_libraries(redlab_rig_runtime PRIVATE SQLite::SQLite3)
 # the table played back from its recorded polls, the replay clock (replay_source.hpp); the recorded
 # pipeline rebuilt from the file, the what-ifs and the comparison of two runs (session_replay.hpp).
 target_sources(redlab_rig_runtime PRIVATE runtime/src/replay_source.cpp runtime/src/session_replay.cpp)
+# -- report --
+# A session file replayed as recorded and reduced per table position and estimator: bias and
+# variance against the table's truth with standard errors, downsampled series (session_report.hpp).
+target_sources(redlab_rig_runtime PRIVATE runtime/src/session_report.cpp)
+# -- export --
+# A session file as CSV (one file per table) and as a MAT level-5 file (libmatio, from Debian's
+# libmatio-dev), from one flattening of its tables (session_export.hpp, app/docs/export.md).
+pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)
+target_sources(redlab_rig_runtime PRIVATE runtime/src/session_export.cpp)
+target_link_libraries(redlab_rig_runtime PRIVATE PkgConfig::MATIO)
 
 # ---- all of rig/
 add_library(redlab_rig INTERFACE)

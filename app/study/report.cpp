@@ -3,11 +3,8 @@
 #include <unistd.h>
 
 #include <algorithm>
-#include <cerrno>
 #include <cmath>
 #include <cstdio>
-#include <cstring>
-#include <fstream>
 #include <functional>
 #include <optional>
 #include <sstream>
@@ -17,17 +14,13 @@
 #include <fmt/format.h>
 
 #include "redlab/gui/line_plot.hpp"
-#include "redlab/gui/offscreen_display.hpp"
+#include "report/report_files.hpp"
+#include "report/report_plots.hpp"
 
 namespace redlab::app {
 namespace {
 
 namespace fs = std::filesystem;
-
-/// Display names of the estimators, in bank order.
-const std::array<const char*, estimators::kBankEstimatorCount> kDisplay{
-    "no redundancy (4)", "least squares (5)", "max likelihood (6)",
-    "Bayesian (7)",      "Kalman (8)-(9)",    "neural net"};
 
 /// Every estimator of a point, the bank's six in slot order and then the variants.
 std::vector<const estimators::EstimatorStats*> all_stats(const estimators::StudyPoint& p) {
@@ -39,61 +32,9 @@ std::vector<const estimators::EstimatorStats*> all_stats(const estimators::Study
 
 /// Display names in all_stats() order: the bank's, then the variants' names.
 std::vector<std::string> display_names(const estimators::StudyResult& r) {
-  std::vector<std::string> out(kDisplay.begin(), kDisplay.end());
+  std::vector<std::string> out(kEstimatorDisplayNames.begin(), kEstimatorDisplayNames.end());
   for (const estimators::EstimatorVariant& v : r.variants) out.push_back(v.name);
   return out;
-}
-
-std::string sci(double x) {
-  if (std::isnan(x)) return "n/a";
-  if (std::isinf(x)) return x > 0 ? "∞" : "−∞";
-  return fmt::format("{:.3g}", x);
-}
-
-/// CSV numbers: full precision, empty for NaN (spreadsheets read an empty cell as missing).
-std::string csv(double x) {
-  if (std::isnan(x)) return "";
-  if (std::isinf(x)) return x > 0 ? "inf" : "-inf";
-  return fmt::format("{}", x);
-}
-
-std::string csv_text(const std::string& s) {
-  if (s.find_first_of(",\"\n") == std::string::npos) return s;
-  std::string out = "\"";
-  for (const char c : s) {
-    if (c == '"') out += '"';
-    out += c;
-  }
-  return out + "\"";
-}
-
-/// Writes `text` to `path` through a temporary file and a rename.
-void write_file(const fs::path& path, const std::string& text) {
-  const fs::path tmp = path.string() + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) {
-      throw std::runtime_error(path.string() + ": cannot create the file (" + std::strerror(errno) +
-                               "); check that the directory is writable");
-    }
-    out << text;
-    out.flush();
-    if (!out) {
-      const std::string why = std::strerror(errno);
-      out.close();
-      std::error_code ec;
-      fs::remove(tmp, ec);
-      throw std::runtime_error(path.string() + ": writing failed (" + why +
-                               "); is the disk full? Nothing was replaced");
-    }
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    fs::remove(tmp, ec);
-    throw std::runtime_error(path.string() + ": cannot rename the finished file into place (" +
-                             ec.message() + ")");
-  }
 }
 
 bool numeric_sweep(estimators::SweepParameter p) {
@@ -174,7 +115,7 @@ gui::LinePlot kalman_mse_plot(const estimators::StudyResult& r, bool ratio) {
     plot.title = "Mean square error of the Kalman filters";
     plot.y_label = "variance + systematic² ((m/s²)²)";
     gui::PlotSeries bank;
-    bank.label = std::string(kDisplay[kf]) + ", the study's D";
+    bank.label = std::string(kEstimatorDisplayNames[kf]) + ", the study's D";
     for (std::size_t j = 0; j < r.points.size(); ++j) {
       bank.x.push_back(plot_x(r, j));
       bank.y.push_back(r.points[j].estimators[kf].mse_m2ps4);
@@ -193,7 +134,7 @@ gui::LinePlot kalman_mse_plot(const estimators::StudyResult& r, bool ratio) {
   }
   if (!ratio) {
     gui::PlotSeries ls;
-    ls.label = kDisplay[slot(estimators::BankEstimator::kLeastSquares)];
+    ls.label = kEstimatorDisplayNames[slot(estimators::BankEstimator::kLeastSquares)];
     for (std::size_t j = 0; j < r.points.size(); ++j) {
       ls.x.push_back(plot_x(r, j));
       ls.y.push_back(r.points[j].estimators[slot(estimators::BankEstimator::kLeastSquares)].mse_m2ps4);
@@ -331,16 +272,16 @@ std::string results_table(const estimators::StudyResult& r) {
   std::string md = estimator_table(
       r, "Mean error variance ((m/s²)², mean over the three axes) and ratio to LS",
       [](const estimators::EstimatorStats& s) {
-        return sci(s.mean_variance_m2ps4) + " (" + fmt::format("{:.3f}", s.variance_ratio_to_ls) + ")";
+        return report_number(s.mean_variance_m2ps4) + " (" + fmt::format("{:.3f}", s.variance_ratio_to_ls) + ")";
       });
   md += estimator_table(r, "Systematic error (m/s²): the part of the error every run repeats",
-                        [](const estimators::EstimatorStats& s) { return sci(s.systematic_rms_mps2); });
+                        [](const estimators::EstimatorStats& s) { return report_number(s.systematic_rms_mps2); });
   md += "(A model error along a table profile, or a lag behind a deterministic input; the "
         "noise's share, variance/runs, is taken off, so 0 means none beyond noise.)\n\n";
   md += estimator_table(r, "Bias norm ‖mean error‖ (m/s²)", [](const estimators::EstimatorStats& s) {
     double se = 0.0;
     for (const estimators::AxisStats& a : s.axis) se = std::max(se, a.bias_se_mps2);
-    return sci(s.bias_norm_mps2) + " ± " + sci(se);
+    return report_number(s.bias_norm_mps2) + " ± " + report_number(se);
   });
   return md + "(± the largest per-axis standard error, from the spread of the run means.)\n\n";
 }
@@ -352,10 +293,10 @@ std::string csv_summary(const estimators::StudyResult& r) {
     const estimators::StudyPoint& p = r.points[j];
     for (const estimators::EstimatorStats* sp : all_stats(p)) {
       const estimators::EstimatorStats& s = *sp;
-      out += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label),
-                         csv_text(s.name), csv(s.mean_variance_m2ps4), csv(s.variance_ratio_to_ls),
-                         csv(s.variance_ratio_se), csv(s.bias_norm_mps2), csv(s.bias_ratio_to_ls),
-                         csv(s.systematic_rms_mps2), s.samples, s.invalid_samples, csv(s.mse_m2ps4));
+      out += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{}\n", j, csv_number(p.x), csv_field(p.label),
+                         csv_field(s.name), csv_number(s.mean_variance_m2ps4), csv_number(s.variance_ratio_to_ls),
+                         csv_number(s.variance_ratio_se), csv_number(s.bias_norm_mps2), csv_number(s.bias_ratio_to_ls),
+                         csv_number(s.systematic_rms_mps2), s.samples, s.invalid_samples, csv_number(s.mse_m2ps4));
     }
   }
   return out;
@@ -370,9 +311,9 @@ std::string csv_axes(const estimators::StudyResult& r) {
       const estimators::EstimatorStats& s = *sp;
       for (std::size_t a = 0; a < 3; ++a) {
         const estimators::AxisStats& x = s.axis[a];
-        out += fmt::format("{},{},{},{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label), csv_text(s.name), "xyz"[a],
-                           csv(x.bias_mps2), csv(x.bias_se_mps2), csv(x.variance_m2ps4),
-                           csv(x.variance_se_m2ps4), csv(x.systematic_rms_mps2), csv(x.rms_mps2));
+        out += fmt::format("{},{},{},{},{},{},{},{},{},{},{}\n", j, csv_number(p.x), csv_field(p.label), csv_field(s.name), "xyz"[a],
+                           csv_number(x.bias_mps2), csv_number(x.bias_se_mps2), csv_number(x.variance_m2ps4),
+                           csv_number(x.variance_se_m2ps4), csv_number(x.systematic_rms_mps2), csv_number(x.rms_mps2));
       }
     }
   }
@@ -385,9 +326,9 @@ std::string csv_harmonics(const estimators::StudyResult& r) {
     const estimators::StudyPoint& p = r.points[j];
     for (const estimators::EstimatorStats* s : all_stats(p)) {
       for (const estimators::HarmonicResponse& h : s->harmonics) {
-        out += fmt::format("{},{},{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label), csv_text(s->name),
-                           "xyz"[h.axis], csv(h.frequency_hz), csv(h.gain), csv(h.lag_s), csv(h.gain_se),
-                           csv(h.lag_se_s));
+        out += fmt::format("{},{},{},{},{},{},{},{},{},{}\n", j, csv_number(p.x), csv_field(p.label), csv_field(s->name),
+                           "xyz"[h.axis], csv_number(h.frequency_hz), csv_number(h.gain), csv_number(h.lag_s), csv_number(h.gain_se),
+                           csv_number(h.lag_se_s));
       }
     }
   }
@@ -400,9 +341,9 @@ std::string csv_steps(const estimators::StudyResult& r) {
     const estimators::StudyPoint& p = r.points[j];
     for (const estimators::EstimatorStats* s : all_stats(p)) {
       for (const estimators::StepResponse& st : s->steps) {
-        out += fmt::format("{},{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label), csv_text(s->name),
-                           "xyz"[st.axis], csv(st.t_step_s), csv(st.step_mps2), csv(st.response_time_s),
-                           csv(st.response_time_se_s));
+        out += fmt::format("{},{},{},{},{},{},{},{},{}\n", j, csv_number(p.x), csv_field(p.label), csv_field(s->name),
+                           "xyz"[st.axis], csv_number(st.t_step_s), csv_number(st.step_mps2), csv_number(st.response_time_s),
+                           csv_number(st.response_time_se_s));
       }
     }
   }
@@ -421,17 +362,17 @@ std::string csv_kalman_theory(const estimators::StudyResult& r) {
       std::string harmonic = ",,";
       for (const estimators::HarmonicResponse& h : kp.harmonics) {
         if (h.axis != a) continue;
-        harmonic = fmt::format("{},{},{}", csv(h.frequency_hz), csv(h.gain), csv(h.lag_s));
+        harmonic = fmt::format("{},{},{}", csv_number(h.frequency_hz), csv_number(h.gain), csv_number(h.lag_s));
         break;
       }
       std::string step;
       for (const estimators::StepResponse& st : kp.steps) {
         if (st.axis != a) continue;
-        step = csv(st.response_time_s);
+        step = csv_number(st.response_time_s);
         break;
       }
-      out += fmt::format("{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label), "xyz"[a],
-                         csv(kp.steady_gain(a)), csv(kp.low_frequency_lag_s(a)), harmonic, step);
+      out += fmt::format("{},{},{},{},{},{},{},{}\n", j, csv_number(p.x), csv_field(p.label), "xyz"[a],
+                         csv_number(kp.steady_gain(a)), csv_number(kp.low_frequency_lag_s(a)), harmonic, step);
     }
   }
   return out;
@@ -469,14 +410,14 @@ std::string kalman_theory_section(const estimators::StudyResult& r) {
     if (harmonic) {
       const estimators::HarmonicResponse& h = s.harmonics.front();
       md += fmt::format(" {} | {:.2f} ± {} | {} | {:.4f} ± {} | {} |",
-                        kp ? sci(kp->steady_gain(h.axis)) : "n/a", h.lag_s * 1e3, sci(h.lag_se_s * 1e3),
-                        kp ? fmt::format("{:.2f}", kp->harmonics.front().lag_s * 1e3) : "n/a", h.gain, sci(h.gain_se),
+                        kp ? report_number(kp->steady_gain(h.axis)) : "n/a", h.lag_s * 1e3, report_number(h.lag_se_s * 1e3),
+                        kp ? fmt::format("{:.2f}", kp->harmonics.front().lag_s * 1e3) : "n/a", h.gain, report_number(h.gain_se),
                         kp ? fmt::format("{:.4f}", kp->harmonics.front().gain) : "n/a");
     }
     if (step) {
       const estimators::StepResponse& st = s.steps.front();
-      md += fmt::format(" {} | {:.1f} ± {} | {} |", kp ? sci(kp->steady_gain(st.axis)) : "n/a",
-                        st.response_time_s * 1e3, sci(st.response_time_se_s * 1e3),
+      md += fmt::format(" {} | {:.1f} ± {} | {} |", kp ? report_number(kp->steady_gain(st.axis)) : "n/a",
+                        st.response_time_s * 1e3, report_number(st.response_time_se_s * 1e3),
                         kp ? fmt::format("{:.1f}", kp->steps.front().response_time_s * 1e3) : "n/a");
     }
     md += "\n";
@@ -491,9 +432,9 @@ std::string csv_fdi(const estimators::StudyResult& r) {
   for (std::size_t j = 0; j < r.points.size(); ++j) {
     const estimators::StudyPoint& p = r.points[j];
     const estimators::FdiStats& f = p.fdi;
-    out += fmt::format("{},{},{},{},{},{},{},{},{},{},{}\n", j, csv(p.x), csv_text(p.label), f.samples, f.alarms,
-                       f.false_alarms, csv(f.false_alarm_rate), f.runs_with_isolation, f.correct_isolations,
-                       f.false_isolations, csv(f.mean_isolation_delay_s));
+    out += fmt::format("{},{},{},{},{},{},{},{},{},{},{}\n", j, csv_number(p.x), csv_field(p.label), f.samples, f.alarms,
+                       f.false_alarms, csv_number(f.false_alarm_rate), f.runs_with_isolation, f.correct_isolations,
+                       f.false_isolations, csv_number(f.mean_isolation_delay_s));
   }
   return out;
 }
@@ -519,13 +460,7 @@ std::string verdict_section(const std::vector<estimators::ClaimVerdict>& verdict
 std::vector<fs::path> write_study_report(const estimators::StudyDefinition& study, const estimators::StudyResult& result,
                                          const std::vector<estimators::ClaimVerdict>& verdicts,
                                          const StudyProvenance& prov, const fs::path& dir) {
-  std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (ec || !fs::is_directory(dir)) {
-    throw std::runtime_error(dir.string() + ": cannot create the output directory (" +
-                             (ec ? ec.message() : std::string("a file of that name exists")) +
-                             "); give --out a directory you can write");
-  }
+  make_report_dir(dir);
   std::vector<fs::path> written;
   const bool has_harmonics = !result.points.empty() && !result.points.front().estimators[0].harmonics.empty();
   const bool has_fdi = study.base.fault.has_value();
@@ -536,32 +471,27 @@ std::vector<fs::path> write_study_report(const estimators::StudyDefinition& stud
                                              [](const estimators::StudyPoint& p) { return p.kalman_prediction.has_value(); });
 
   // Tables first: they are the record, the plots only show it.
-  write_file(dir / "summary.csv", csv_summary(result));
+  write_report_file(dir / "summary.csv", csv_summary(result));
   written.push_back(dir / "summary.csv");
-  write_file(dir / "axes.csv", csv_axes(result));
+  write_report_file(dir / "axes.csv", csv_axes(result));
   written.push_back(dir / "axes.csv");
   if (has_harmonics) {
-    write_file(dir / "harmonics.csv", csv_harmonics(result));
+    write_report_file(dir / "harmonics.csv", csv_harmonics(result));
     written.push_back(dir / "harmonics.csv");
   }
   if (has_steps) {
-    write_file(dir / "steps.csv", csv_steps(result));
+    write_report_file(dir / "steps.csv", csv_steps(result));
     written.push_back(dir / "steps.csv");
   }
   if (has_kalman_theory) {
-    write_file(dir / "kalman-theory.csv", csv_kalman_theory(result));
+    write_report_file(dir / "kalman-theory.csv", csv_kalman_theory(result));
     written.push_back(dir / "kalman-theory.csv");
   }
-  write_file(dir / "fdi.csv", csv_fdi(result));
+  write_report_file(dir / "fdi.csv", csv_fdi(result));
   written.push_back(dir / "fdi.csv");
 
   // The plots.
-  struct Figure {
-    std::string file;
-    gui::LinePlot plot;
-    std::string caption;
-  };
-  std::vector<Figure> figures;
+  std::vector<ReportFigure> figures;
   figures.push_back({"variance.png",
                      per_estimator(result, "Error variance: " + study.title, "mean error variance ((m/s²)²)", true,
                                    [](const estimators::EstimatorStats& s) { return s.mean_variance_m2ps4; }),
@@ -605,19 +535,10 @@ std::vector<fs::path> write_study_report(const estimators::StudyDefinition& stud
                        "Each fixed-D Kalman filter's mean square error over that of the filter with the "
                        "study's D (1: as good; log scale)."});
   }
-  std::string plot_failure;
-  try {
-    const gui::OffscreenDisplay display;  // one X server for all plots (a private Xvfb if needed)
-    for (const Figure& f : figures) {
-      gui::write_png(f.plot, dir / f.file);
-      written.push_back(dir / f.file);
-    }
-  } catch (const std::exception& e) {
-    plot_failure = e.what();
-  }
+  const std::string plot_failure = render_report_figures(figures, dir, written);
 
   // The report.
-  std::string md = "# " + study.title + "\n\n";
+  std::string md = "# " + study.title + "\n\n" + (prov.header.empty() ? "" : prov.header + "\n\n");
   if (!study.description.empty()) md += study.description + "\n\n";
   md += setup_section(study, prov);
   md += "## Results\n\n";
@@ -638,7 +559,7 @@ std::vector<fs::path> write_study_report(const estimators::StudyDefinition& stud
   }
   if (has_kalman_variants) {
     md += estimator_table(result, "Mean square error, variance + systematic² ((m/s²)², mean over the axes)",
-                          [](const estimators::EstimatorStats& s) { return sci(s.mse_m2ps4); });
+                          [](const estimators::EstimatorStats& s) { return report_number(s.mse_m2ps4); });
   }
   if (has_kalman_theory) md += kalman_theory_section(result);
   if (has_fdi) {
@@ -646,15 +567,11 @@ std::vector<fs::path> write_study_report(const estimators::StudyDefinition& stud
     for (const estimators::StudyPoint& p : result.points) {
       md += fmt::format("| {} | {} | {} of {} runs | {} | {} |\n", p.label, p.fdi.false_alarms,
                         p.fdi.correct_isolations, result.runs, p.fdi.false_isolations,
-                        sci(p.fdi.mean_isolation_delay_s * 1e3));
+                        report_number(p.fdi.mean_isolation_delay_s * 1e3));
     }
     md += "\n";
   }
-  if (plot_failure.empty()) {
-    for (const Figure& f : figures) md += "![" + f.plot.title + "](" + f.file + ")\n\n" + f.caption + "\n\n";
-  } else {
-    md += "**The plots could not be rendered:** " + plot_failure + "\n\n";
-  }
+  md += report_figures_markdown(figures, plot_failure);
   md += verdict_section(verdicts);
   md += "## Files and reproduction\n\n";
   md += "- `summary.csv`: per point and estimator; `axes.csv`: per axis, with standard errors;";
@@ -663,7 +580,7 @@ std::vector<fs::path> write_study_report(const estimators::StudyDefinition& stud
   md += has_kalman_theory ? " `kalman-theory.csv`: the Kalman filter's closed-form steady state;" : "";
   md += " `fdi.csv`: the detector.\n";
   md += "- The same numbers again, on any number of threads: `" + prov.command + "`\n";
-  write_file(dir / "report.md", md);
+  write_report_file(dir / "report.md", md);
   written.insert(written.begin(), dir / "report.md");
   if (!plot_failure.empty()) {
     throw std::runtime_error("the tables and report.md are written, but the plots are not: " + plot_failure);

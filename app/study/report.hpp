@@ -22,6 +22,7 @@ namespace redlab::app {
 /// What produced the result, for the report's setup and reproduction sections.
 struct StudyProvenance {
   std::string source;        ///< "built-in study ml-vs-ls" or the file path
+  std::string header;        ///< the line under the title: "redlab 0.1.0, seed 20" (version_and_seed())
   std::string command;       ///< the command line that reproduces it
   int threads{1};
   double elapsed_s{0.0};

@@ -15,6 +15,7 @@
 #include "redlab/estimators/nn_training_data.hpp"
 #include "redlab/estimators/number_text.hpp"
 #include "redlab/estimators/random.hpp"
+#include "redlab/estimators/running_moments.hpp"
 #include "redlab/estimators/study_theory.hpp"
 
 namespace redlab::estimators {
@@ -122,11 +123,7 @@ struct PointSetup {
 /// Accumulated over one run: Welford per estimator and axis, the harmonic fits' normal
 /// equations, and the detector's events.
 struct RunAccum {
-  struct Axis {
-    std::int64_t n{0};
-    double mean{0.0};
-    double m2{0.0};
-  };
+  using Axis = RunningMoments;
   struct Fit {
     Mat3 A = Mat3::Zero();  // Σ φφᵀ, φ = (1, sin ωt, cos ωt)
     Vec3 b = Vec3::Zero();  // Σ φ·z
@@ -144,33 +141,6 @@ struct RunAccum {
   double isolation_time_s{0.0};
   std::string error;  // non-empty: the run failed with this message
 };
-
-void welford(RunAccum::Axis& a, double x) {
-  ++a.n;
-  const double d = x - a.mean;
-  a.mean += d / static_cast<double>(a.n);
-  a.m2 += d * (x - a.mean);
-}
-
-/// Chan et al.'s pairwise combination: `into` ← into ∪ b.
-void combine(RunAccum::Axis& into, const RunAccum::Axis& b) {
-  if (b.n == 0) return;
-  if (into.n == 0) {
-    into = b;
-    return;
-  }
-  const auto n = static_cast<double>(into.n + b.n);
-  const double d = b.mean - into.mean;
-  into.mean += d * static_cast<double>(b.n) / n;
-  into.m2 += b.m2 + d * d * static_cast<double>(into.n) * static_cast<double>(b.n) / n;
-  into.n += b.n;
-}
-
-/// Standard error of the mean of what `a` accumulated (NaN with fewer than two values).
-double standard_error(const RunAccum::Axis& a) {
-  if (a.n < 2) return std::numeric_limits<double>::quiet_NaN();
-  return std::sqrt(a.m2 / static_cast<double>(a.n - 1) / static_cast<double>(a.n));
-}
 
 /// Mean over the three axes of one run's error variance for estimator slot e (NaN if empty).
 double run_mean_variance(const RunAccum& acc, std::size_t e) {
@@ -329,8 +299,8 @@ void accumulate(const StudyCase& c, const Estimate& est, Status status, const Ve
   const std::size_t estimators = acc.est.size();
   for (std::size_t a = 0; a < 3; ++a) {
     const double err = fe(static_cast<Eigen::Index>(a)) - f(static_cast<Eigen::Index>(a));
-    welford(ae.axis[a], err);
-    welford(ensemble[ensemble_index(kc, estimators, e, a)], err);
+    welford_add(ae.axis[a], err);
+    welford_add(ensemble[ensemble_index(kc, estimators, e, a)], err);
   }
   for (std::size_t h = 0; h < c.input.harmonics.size(); ++h) {
     const HarmonicInput& hi = c.input.harmonics[h];
@@ -765,9 +735,9 @@ EstimatorStats reduce_estimator(const PointSetup& s, std::span<const RunAccum> a
     RunAccum::Axis run_variances;
     for (const RunAccum& acc : accums) {
       const RunAccum::Axis& ra = acc.est[e].axis[a];
-      combine(total, ra);
-      if (ra.n > 0) welford(run_means, ra.mean);
-      if (ra.n > 1) welford(run_variances, ra.m2 / static_cast<double>(ra.n - 1));
+      welford_combine(total, ra);
+      if (ra.n > 0) welford_add(run_means, ra.mean);
+      if (ra.n > 1) welford_add(run_variances, ra.m2 / static_cast<double>(ra.n - 1));
     }
     // Across runs at each time step: the within-step variance pooled over the steps, and
     // the squared ensemble mean with its expected noise part (variance / runs) taken off.
@@ -830,8 +800,8 @@ EstimatorStats reduce_estimator(const PointSetup& s, std::span<const RunAccum> a
       b += f.b;
       if (f.A(0, 0) < 3.0) continue;  // fewer than three samples: no fit of three coefficients
       const auto [gain, lag] = gain_and_lag(hi, f.A.ldlt().solve(f.b));
-      welford(run_gains, gain);
-      welford(run_lags, lag);
+      welford_add(run_gains, gain);
+      welford_add(run_lags, lag);
     }
     HarmonicResponse resp;
     resp.axis = hi.axis;
@@ -993,7 +963,7 @@ StudyResult run_study(const StudyDefinition& study, const ParallelFor& parallel_
     for (int b = 1; b < blocks; ++b) {
       const Ensemble& other = ensembles[static_cast<std::size_t>(j) * static_cast<std::size_t>(blocks) +
                                         static_cast<std::size_t>(b)];
-      for (std::size_t i = 0; i < ensemble.size(); ++i) combine(ensemble[i], other[i]);
+      for (std::size_t i = 0; i < ensemble.size(); ++i) welford_combine(ensemble[i], other[i]);
     }
     for (std::size_t e = 0; e < kBankEstimatorCount; ++e) {
       pt.estimators[e] = reduce_estimator(s, point_accums, ensemble, e, kEstimatorNames[e]);
@@ -1009,7 +979,7 @@ StudyResult run_study(const StudyDefinition& study, const ParallelFor& parallel_
       for (const RunAccum& a : point_accums) {
         const double ratio = run_mean_variance(a, e) /
                              run_mean_variance(a, slot(BankEstimator::kLeastSquares));
-        if (std::isfinite(ratio)) welford(ratios, ratio);
+        if (std::isfinite(ratio)) welford_add(ratios, ratio);
       }
       st.variance_ratio_se = standard_error(ratios);
       st.variance_ratio_to_ls = st.mean_variance_m2ps4 / ls.mean_variance_m2ps4;

@@ -103,3 +103,21 @@ redlab_add_test(test_app_replay_cli
   LIBS redlab::rig SQLite::SQLite3)
 target_compile_definitions(test_app_replay_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
 add_dependencies(test_app_replay_cli redlab)
+# -- report --
+# `redlab report` on synthetic table programs (tests/support/synthetic_positions.hpp): report.md,
+# the CSV tables (headers, row counts), the PNG plots; --out refusals, a session never at rest.
+redlab_add_test(test_app_report_cli
+  SOURCES test_report_cli.cpp
+  LIBS redlab::rig)
+target_compile_definitions(test_app_report_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
+add_dependencies(test_app_report_cli redlab)
+# -- export --
+# `redlab export --csv/--mat` on a recording of the simulated rig: rows as `session info` counts
+# them, exact counts, the .mat read back with matio; refusals and their statuses; a file-size limit
+# (ulimit -f); a file written before the `duplicates` link counter (made with SQLite itself).
+pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)
+redlab_add_test(test_app_export_cli
+  SOURCES test_export_cli.cpp
+  LIBS redlab::rig SQLite::SQLite3 PkgConfig::MATIO)
+target_compile_definitions(test_app_export_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
+add_dependencies(test_app_export_cli redlab)

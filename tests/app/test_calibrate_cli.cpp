@@ -94,6 +94,9 @@ TEST(CalibrateCli, WritesACalibrationThatMatchesTheSimulatedUnitsWithinItsStanda
   EXPECT_TRUE(contains(r.out, "progress: ")) << "stdout is a pipe: plain progress lines";
   EXPECT_FALSE(contains(r.out, "\r")) << "no progress bar on a pipe";
   EXPECT_TRUE(contains(r.out, "wrote " + cal)) << r.out;
+  // The output's header names the software and the simulated rig's seed (default 1).
+  const CliResult version = redlab("--version");  // "redlab 0.1.0"
+  EXPECT_TRUE(contains(r.out, "\nversion: " + version.out.substr(0, version.out.find('\n')) + ", seed 1\n")) << r.out;
   std::printf("calibrate --plan 6 --seconds 1 took %.1f s\n", took_s);
 
   // The wizard's session is recorded: every set it saw, and each of its steps in the event log.

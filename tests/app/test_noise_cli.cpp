@@ -221,8 +221,13 @@ TEST(NoiseCli, WritesTheAllanAndPsdPlotsBesideTheFileAsValidPngs) {
 
 TEST(NoiseCli, NoPlotsWritesOnlyTheFile) {
   const fs::path dir = fresh_dir("noise_cli_no_plots");
-  const redlab::test::CliResult r = run("noise --seconds 2 --out '" + (dir / "q.toml").string() + "' --no-plots");
+  const redlab::test::CliResult r =
+      run("noise --seconds 2 --seed 3 --out '" + (dir / "q.toml").string() + "' --no-plots");
   ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  // The output's header names the software and the simulated rig's seed, as the file does.
+  const std::string version = run("--version").out;  // "redlab 0.1.0\n"
+  EXPECT_NE(r.out.find("\nversion: " + version.substr(0, version.find('\n')) + ", seed 3\n"), std::string::npos)
+      << r.out;
   EXPECT_TRUE(fs::exists(dir / "q.toml"));
   EXPECT_FALSE(fs::exists(dir / "q-allan.png"));
   EXPECT_FALSE(fs::exists(dir / "q-psd.png"));

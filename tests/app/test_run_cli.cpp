@@ -13,6 +13,7 @@
 #include <termios.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
@@ -210,6 +211,112 @@ TEST(RunCli, HeadlessBiasStepOnSensorTwoIsIsolatedWithoutLosses) {
     EXPECT_GT(n, 200) << name;  // 2.5 s at 100 Hz after the isolation, with the table at rest
   }
   EXPECT_TRUE(p.err.find("redlab run:") == std::string::npos) << p.err;
+  // The summary's header names the software and the simulated rig's seed (default 1).
+  EXPECT_TRUE(std::regex_search(p.out, std::regex(R"((^|\n)version: redlab [0-9][^ ,\n]*, seed 1\nsummary: )")))
+      << p.out;
+}
+
+/// A "board" on a pty pair that the test holds: `redlab run --rig` opens the slave as the board's
+/// serial port, and the test writes on the master what the board sends (or nothing).
+class PtyBoard {
+ public:
+  PtyBoard() {
+    EXPECT_EQ(openpty(&master_, &slave_, nullptr, nullptr, nullptr), 0);
+    termios t{};
+    tcgetattr(slave_, &t);
+    cfmakeraw(&t);  // no echo back to the master before redlab sets the port up itself
+    tcsetattr(slave_, TCSANOW, &t);
+    fcntl(master_, F_SETFL, O_NONBLOCK);
+    path_ = ttyname(slave_);
+  }
+  ~PtyBoard() {
+    stop_writing();
+    close(master_);
+    close(slave_);
+  }
+  PtyBoard(const PtyBoard&) = delete;
+  PtyBoard& operator=(const PtyBoard&) = delete;
+  const std::string& path() const { return path_; }
+  /// Sends `bytes` every 20 ms until stop_writing(): a board that streams something.
+  void keep_writing(std::string bytes) {
+    writer_ = std::thread([this, b = std::move(bytes)] {
+      while (!stop_) {
+        (void)!write(master_, b.data(), b.size());  // a full buffer (EAGAIN) is dropped, as on a wire
+        std::this_thread::sleep_for(20ms);
+      }
+    });
+  }
+  void stop_writing() {
+    stop_ = true;
+    if (writer_.joinable()) writer_.join();
+  }
+
+ private:
+  int master_{-1};
+  int slave_{-1};
+  std::string path_;
+  std::atomic<bool> stop_{false};
+  std::thread writer_;
+};
+
+/// A rig file with the board on `device` and the table on loopback port 1, where nothing listens
+/// (the table is retried by itself and plays no part here).
+std::string write_board_rig(const std::string& name, const std::string& device) {
+  const std::string path = testing::TempDir() + name + "_" + std::to_string(getpid()) + ".toml";
+  std::ofstream(path) << "name = \"" << name << "\"\nblock = \"n4-octa\"\n[sensor_board]\ntransport = \"serial\"\n"
+                      << "device = \"" << device << "\"\nmodel = \"adxl203\"\nrate_hz = 100\n"
+                      << "[table]\nmodbus = \"tcp\"\nhost = \"127.0.0.1\"\nport = 1\n";
+  return path;
+}
+
+TEST(RunCli, ABoardThatSendsNoValidSampleSetEndsTheRunWithExitThreeSayingWhatToCheck) {
+  // Two boards at once: one sends nothing (the run has --duration 2), the other sends bytes
+  // that are no frame (COBS runs too short for a header) and the run has no --duration: it ends
+  // by itself, 5 s after the link came up.
+  PtyBoard silent;
+  PtyBoard noisy;
+  const std::string silent_rig = write_board_rig("silent-board", silent.path());
+  const std::string noisy_rig = write_board_rig("noisy-board", noisy.path());
+  noisy.keep_writing(std::string("\x01\x02\x03\x00\x02\x07\x00", 7));
+  Process quiet({"run", "--rig", silent_rig, "--no-dashboard", "--duration", "2"});
+  Process garbled({"run", "--rig", noisy_rig, "--no-dashboard"});
+  ASSERT_TRUE(quiet.wait_exit(30s)) << quiet.out << quiet.err;
+  ASSERT_TRUE(garbled.wait_exit(30s)) << "still running without a sample set:\n" << garbled.out << garbled.err;
+  noisy.stop_writing();
+
+  EXPECT_EQ(quiet.exit_code(), 3) << quiet.out << quiet.err;
+  // --duration 2 ends the loop at the first look at or after 2 s (they are at most 100 ms apart,
+  // later on a loaded machine): only the seconds are pinned.
+  EXPECT_TRUE(std::regex_search(quiet.err, std::regex("redlab run: no sample sets received from " + silent.path() +
+                                                      R"( in 2\.\d s: not a byte arrived\. Check that the board )"
+                                                      R"(is powered and streaming, its cable, and that )"
+                                                      "sensor_board.device in " + silent_rig + " names its port")))
+      << quiet.err;
+  // No figures over no sample: they would read as a perfect run (rms 0, a threshold at d = 0).
+  EXPECT_TRUE(std::regex_search(
+      quiet.out, std::regex(R"(version: redlab [^ ,]+, no seed \(a real rig\)\nsummary: 2\.\d s, 0 sample sets )")))
+      << quiet.out;
+  EXPECT_NE(quiet.out.find("no sample set was processed: no estimates, errors, parity or fdi figures\n"),
+            std::string::npos)
+      << quiet.out;
+  EXPECT_EQ(quiet.out.find("estimator least-squares"), std::string::npos) << quiet.out;
+
+  EXPECT_EQ(garbled.exit_code(), 3) << garbled.out << garbled.err;
+  // The first-set timeout is 5 s; the main loop looks at least every 100 ms, and a loaded machine
+  // may see it later still, so only the second's digit is pinned.
+  std::smatch m;
+  EXPECT_TRUE(std::regex_search(
+      garbled.err, m,
+      std::regex("redlab run: no sample sets received from " + noisy.path() +
+                 R"( in [5-9]\.\d s: (\d+) bytes arrived, but no valid frame \(crc errors \d+, malformed (\d+), )"
+                 R"(oversize \d+\)\. Check that the board sends at sensor_board\.baud = 115200 bit/s)")))
+      << garbled.err;
+  if (m.size() == 3) {
+    EXPECT_GT(std::stol(m[1]), 0);
+    EXPECT_GT(std::stol(m[2]), 0) << "the runs of junk are malformed frames";
+  }
+  std::remove(silent_rig.c_str());
+  std::remove(noisy_rig.c_str());
 }
 
 // At 2 kHz the ADXL-203's 50 Hz filter correlates successive samples' noise (ρ = 0.85), which
@@ -297,6 +404,37 @@ TEST(RunCli, BadArgumentsAreUsageErrorsNamingTheEntry) {
     EXPECT_EQ(p.exit_code(), 2);
     EXPECT_NE(p.err.find("use --no-dashboard"), std::string::npos) << p.err;
   }
+}
+
+TEST(RunCli, HelpListsTheFaultKindsTheParserTakesAndEveryDashboardKey) {
+  Process help({"run", "--help"});
+  ASSERT_TRUE(help.wait_exit(30s));
+  EXPECT_EQ(help.exit_code(), 0) << help.err;
+  // The kinds as the parser lists them when it refuses one.
+  Process refused({"run", "--no-dashboard", "--duration", "1", "--at", "1:fault 1 wobble"});
+  ASSERT_TRUE(refused.wait_exit(30s));
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(refused.err, m, std::regex(R"(unknown fault kind 'wobble'; use one of ([^\n]+))")))
+      << refused.err;
+  EXPECT_NE(help.out.find("Fault kinds, for --at \"T:fault SENSOR KIND [VALUE]\" (the simulated rig only):\n  " +
+                          m[1].str() + "\n"),
+            std::string::npos)
+      << help.out;
+  // Every key of run.md's table, with what it does.
+  for (const char* key : {"  ←     roll", "  →     roll", "  ↑     pitch", "  ↓     pitch", "  h     home",
+                          "  s     stop", "  e     latch the table's emergency stop", "  r     reset",
+                          "  1-9   select a sensor", "  f     simulated rig: clear the selected sensor, then inject",
+                          "  c     simulated rig: clear", "  a     re-admit the selected sensor",
+                          "  A     re-admit every excluded sensor", "  p     show or hide the readings panel",
+                          "  n     with --record: type a note", "  q     quit"}) {
+    EXPECT_NE(help.out.find(std::string("\n") + key), std::string::npos) << "no '" << key << "' in:\n" << help.out;
+  }
+  // What `f` cycles through, in its order (run.md).
+  EXPECT_NE(help.out.find("(bias-step 1.0, bias-ramp 0.5, stuck, dead-zero, dead-rail, noise 20, scale 1.2, "
+                          "dropout 0.05)"),
+            std::string::npos)
+      << help.out;
+  EXPECT_NE(help.out.find("Dashboard keys (a table step is 5°):"), std::string::npos) << help.out;
 }
 
 TEST(RunCli, RigFileRunsAgainstASeparatelyStartedSimAndExecutesTableCommands) {

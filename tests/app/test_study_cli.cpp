@@ -56,12 +56,24 @@ TEST(StudyCli, ABuiltInStudyWritesTheReportTablesAndPlots) {
   // One run has no spread across runs: refused, as a bad value of --runs.
   const RunResult one = run("study ml-vs-ls --runs 1 --out '" + out.string() + "'");
   EXPECT_EQ(one.exit_code, 2);
-  EXPECT_NE(one.err.find("needs ≥ 2"), std::string::npos) << one.err;
+  // The message blames the flag and says why, not the study ("study ml-vs-ls: runs = 1").
+  EXPECT_EQ(one.err.rfind("redlab study: --runs 1: give at least 2. The variances, biases and their standard errors "
+                          "are taken across the runs of a point, and one run has no spread",
+                          0),
+            0U)
+      << one.err;
   ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
   EXPECT_NE(r.out.find("wrote " + (out / "report.md").string()), std::string::npos) << r.out;
 
   const std::string md = read_file(out / "report.md");
   EXPECT_NE(md.find("# Maximum likelihood against least squares"), std::string::npos);
+  // Under the title: the version and the study's seed (ml-vs-ls.toml: seed = 11), as the labs'
+  // report template asks.
+  const std::vector<std::string> md_lines = lines(md);
+  ASSERT_GE(md_lines.size(), 3U);
+  const std::vector<std::string> version = lines(run("--version").out);  // "redlab 0.1.0"
+  ASSERT_EQ(version.size(), 1U);
+  EXPECT_EQ(md_lines[2], version[0] + ", seed 11") << md;
   EXPECT_NE(md.find("## Where the method was right"), std::string::npos);
   EXPECT_NE(md.find("LS matches ML only for equal, uncorrelated channel noise."), std::string::npos);
   EXPECT_NE(md.find("![Error variance"), std::string::npos);
@@ -184,6 +196,31 @@ TEST(StudyCli, BadArgumentsAndFilesAreRefusedByName) {
   EXPECT_EQ(r.exit_code, 1);  // a report that cannot be written is a failure, not a usage error
   EXPECT_EQ(r.err.rfind("redlab study: ", 0), 0U) << r.err;
   EXPECT_NE(r.err.find("give --out a directory"), std::string::npos) << r.err;
+}
+
+TEST(StudyCli, AnOutThatCannotBeWrittenIsRefusedBeforeTheRunsStart) {
+  // 100 000 runs a point take hours: the command can only end within 20 s if it refuses --out
+  // before the Monte Carlo runs (`timeout` ends it with 124 otherwise). As root, access(2)
+  // says yes to /proc, so these need a real write: /proc takes no new file or directory.
+  const fs::path file = fs::path(testing::TempDir()) / "study-out-is-a-file-early";
+  std::ofstream(file) << "x";
+  struct Case {
+    std::string out;
+    std::string says;
+  };
+  const Case cases[] = {
+      {file.string(), "--out " + file.string() + ": is a file; give --out a directory"},
+      {"/proc/redlab-study-out", "--out /proc/redlab-study-out: cannot create the directory ("},
+      {"/proc", "--out /proc: cannot write a file in this directory; choose a directory you can write to"},
+  };
+  for (const Case& c : cases) {
+    const RunResult r = redlab::test::run_cli(
+        "timeout", std::string("20 '") + REDLAB_BINARY + "' study ml-vs-ls --runs 100000 --out '" + c.out + "'");
+    EXPECT_EQ(r.exit_code, 1) << c.out << ": " << r.err;
+    EXPECT_EQ(r.err.rfind("redlab study: " + c.says, 0), 0U) << r.err;
+    EXPECT_NE(r.err.find("(nothing was computed)"), std::string::npos) << r.err;
+    EXPECT_EQ(r.out.find("sample updates"), std::string::npos) << "the study ran first:\n" << r.out;
+  }
 }
 
 }  // namespace

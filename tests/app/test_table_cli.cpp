@@ -4,10 +4,13 @@
 #include <gtest/gtest.h>
 
 #include "redlab_cli.hpp"
+#include <arpa/inet.h>
 #include <fcntl.h>
+#include <netinet/in.h>
 #include <poll.h>
 #include <pty.h>
 #include <signal.h>
+#include <sys/socket.h>
 #include <sys/wait.h>
 #include <termios.h>
 #include <unistd.h>
@@ -297,11 +300,106 @@ TEST(TableCliHungTable, ASimFrozenMidMoveEndsTheWaitWithExitThreeWithinOneReques
   expect_has(err, "redlab table status");
 }
 
+/// The part of a one-shot table command's link failure that must not be there: the daq client's
+/// advice for a link it keeps retrying, while `redlab table` tries once and exits.
+void expect_no_retry_advice(const std::string& err) {
+  for (const char* advice : {"backoff", "Reconnecting", "reconnecting"}) {
+    EXPECT_EQ(err.find(advice), std::string::npos) << "'" << advice << "' in the message of a one-shot command:\n"
+                                                    << err;
+  }
+}
+
 TEST(TableCliErrors, NoTableNamesTheEndpointAndExitsThree) {
   // Port 1 on loopback: nothing listens there for an unprivileged test.
   const RunResult r = run("table status --port 1");
   EXPECT_EQ(r.exit_code, 3);
-  expect_has(r.err, "127.0.0.1:1");
+  // Opening the link failed: the daq layer's advice is about the cause, and stays.
+  expect_has(r.err, "redlab table: the tilt table at tcp 127.0.0.1:1 unit 1 could not be reached: cannot connect: "
+                    "Connection refused. Is the Modbus server running and listening there? Start it, or fix the "
+                    "host and port; the command was not retried (link)");
+  expect_no_retry_advice(r.err);
+}
+
+/// A loopback TCP listener on an ephemeral port that accepts connections and then either closes
+/// each at once (a server that goes away mid-request) or holds it without a byte (a hung one).
+class BadModbusServer {
+ public:
+  explicit BadModbusServer(bool close_at_once) : close_at_once_(close_at_once) {
+    fd_ = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    a.sin_port = 0;
+    socklen_t len = sizeof a;
+    EXPECT_EQ(::bind(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+    EXPECT_EQ(::listen(fd_, 8), 0);
+    EXPECT_EQ(::getsockname(fd_, reinterpret_cast<sockaddr*>(&a), &len), 0);
+    port_ = ntohs(a.sin_port);
+    thread_ = std::thread([this] { serve(); });
+  }
+  ~BadModbusServer() {
+    stop_ = true;
+    thread_.join();
+    for (const int c : held_) ::close(c);
+    ::close(fd_);
+  }
+  BadModbusServer(const BadModbusServer&) = delete;
+  BadModbusServer& operator=(const BadModbusServer&) = delete;
+  [[nodiscard]] int port() const { return port_; }
+
+ private:
+  void serve() {
+    while (!stop_) {
+      pollfd p{fd_, POLLIN, 0};
+      if (::poll(&p, 1, 50) <= 0) continue;
+      const int c = ::accept4(fd_, nullptr, nullptr, SOCK_CLOEXEC);
+      if (c < 0) continue;
+      if (close_at_once_) {
+        ::close(c);  // the request then finds the connection closed, or reset
+      } else {
+        held_.push_back(c);
+      }
+    }
+  }
+  bool close_at_once_;
+  int fd_{-1};
+  int port_{0};
+  std::atomic<bool> stop_{false};
+  std::vector<int> held_;
+  std::thread thread_;
+};
+
+TEST(TableCliErrors, AServerThatDropsTheConnectionIsUnreachableWithoutTheLongRunningClientsAdvice) {
+  // The daq client words a lost connection for a client that stays ("Reconnecting with backoff");
+  // `redlab table` is one request and an exit, so it says the table could not be reached, what
+  // failed and what to check.
+  BadModbusServer server(true);
+  const std::string port = std::to_string(server.port());
+  for (const char* action : {"status", "home --wait 5", "estop"}) {
+    const RunResult r = run(std::string("table ") + action + " --port " + port);
+    EXPECT_EQ(r.exit_code, 3) << action << ": " << r.err;
+    expect_has(r.err, "redlab table: the tilt table at tcp 127.0.0.1:" + port + " unit 1 could not be reached: "
+                      "reading the register map: connection lost during read input registers");
+    expect_has(r.err, "Check that the table (or `redlab sim`) is running and serves Modbus TCP there");
+    expect_has(r.err, "the command was not retried (link)");
+    expect_no_retry_advice(r.err);
+  }
+}
+
+TEST(TableCliErrors, AServerThatNeverAnswersIsUnreachableWithinOneRequest) {
+  BadModbusServer server(false);
+  const std::string port = std::to_string(server.port());
+  const auto t0 = std::chrono::steady_clock::now();
+  const RunResult r = run("table status --port " + port);
+  const double took_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  expect_has(r.err, "redlab table: the tilt table at tcp 127.0.0.1:" + port + " unit 1 could not be reached: "
+                    "reading the register map: read input registers (FC 0x04) at 0x0000 x25: no reply within");
+  expect_has(r.err, "the command was not retried (timeout)");
+  expect_no_retry_advice(r.err);
+  // One request is bounded by 300 ms (table.md); 5 s covers a loaded machine starting a process
+  // and still tells a single request from a command that keeps retrying.
+  EXPECT_LT(took_s, 5.0);
 }
 
 TEST(TableCliErrors, BadOptionsAreUsageErrors) {

@@ -111,3 +111,17 @@ target_compile_definitions(test_rig_recorder PRIVATE RECORDER_DRIVER="$<TARGET_F
 redlab_add_test(test_rig_replay
   SOURCES test_replay.cpp
   LIBS redlab::rig SQLite::SQLite3 fmt::fmt)
+# -- report --
+# The session report's statistics on synthetic table programs with a known truth (positions found,
+# bias within k·SE of the truth, variance and SE against the closed form of the noise).
+redlab_add_test(test_rig_session_report
+  SOURCES test_session_report.cpp
+  LIBS redlab::rig)
+# -- export --
+# A session file written with every kind of row exported as CSV (read back with the test's own
+# RFC 4180 reader) and as a MAT file (read back with matio): every value exactly; refusals; a
+# file-size limit mid-write; files written before the `duplicates` link counter existed.
+pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)
+redlab_add_test(test_rig_session_export
+  SOURCES test_session_export.cpp
+  LIBS redlab::rig SQLite::SQLite3 PkgConfig::MATIO)

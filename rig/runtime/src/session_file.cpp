@@ -17,6 +17,7 @@
 #include <fstream>
 #include <limits>
 #include <map>
+#include <string_view>
 #include <variant>
 
 #include <fmt/format.h>
@@ -31,6 +32,10 @@ namespace {
 /// The tables every session file of schema 1 has.
 constexpr std::array<const char*, 7> kTables{"metadata", "calibration", "channels", "samples",
                                              "events", "table_states", "link_stats"};
+/// Counters added to `link_stats` within schema 1, after files had been written without them
+/// (link_stats_column() names): a file may lack their columns, and reads them as 0. Any other
+/// column of `link_stats` missing is damage.
+constexpr std::array<std::string_view, 1> kLinkCountersAddedWithinSchema1{"duplicates"};
 /// What an SQLite 3 database file starts with.
 constexpr char kSqliteMagic[] = "SQLite format 3";  // 16 bytes with its NUL
 /// Page cache of the writer (KiB): a 200 ms batch of 2 kHz sets is ~30 KiB, so batches never spill
@@ -1103,6 +1108,37 @@ SessionFileReader::SessionFileReader(const fs::path& path) : path_(path) {
       metadata_.estimation = std::move(e);
     }
     has_polls_ = has_table(db_, "table_polls");
+    // The columns of link_stats: a counter added within schema 1 may be missing (the file predates
+    // it); any other column missing is damage.
+    {
+      std::vector<std::string> have;
+      Stmt t(db_, "PRAGMA table_info(link_stats)");
+      if (!t.ok()) fail("reading the columns of its link statistics");
+      while ((rc = t.step()) == SQLITE_ROW) have.push_back(column_text(t.get(), 1));
+      if (rc != SQLITE_DONE) fail("reading the columns of its link statistics");
+      const auto has_column = [&](const std::string& name) {
+        return std::find(have.begin(), have.end(), name) != have.end();
+      };
+      std::vector<std::string> required{"t_s", "tap_dropped", "max_queue_depth"};
+      for (std::size_t i = 0; i < kLinkCounterFields.size(); ++i) {
+        const std::string column = link_stats_column(i);
+        const bool optional = std::find(kLinkCountersAddedWithinSchema1.begin(), kLinkCountersAddedWithinSchema1.end(),
+                                        column) != kLinkCountersAddedWithinSchema1.end();
+        if (!optional) {
+          required.push_back(column);
+        } else if (!has_column(column)) {
+          missing_link_counters_.push_back(column);
+        }
+      }
+      for (const std::string& column : required) {
+        if (!has_column(column)) {
+          throw SessionFileError(Problem::kDamaged,
+                                 fmt::format("{}: its table link_stats lacks the column '{}' of a session file of "
+                                             "schema {}: it is damaged or was changed by another program",
+                                             p, column, schema_version_));
+        }
+      }
+    }
     // Calibrations.
     Stmt k(db_, "SELECT t_s, source, path, description, file_text FROM calibration ORDER BY id");
     if (!k.ok()) fail("reading its calibration");
@@ -1301,9 +1337,24 @@ std::vector<TablePoll> SessionFileReader::table_polls() const {
   return out;
 }
 
+bool SessionFileReader::has_link_counter(std::size_t i) const {
+  const std::string column = link_stats_column(i);
+  return std::find(missing_link_counters_.begin(), missing_link_counters_.end(), column) ==
+         missing_link_counters_.end();
+}
+
 std::vector<RecordedLinkStats> SessionFileReader::link_stats() const {
   std::vector<RecordedLinkStats> out;
-  Stmt s(db_, fmt::format("SELECT {} FROM link_stats ORDER BY id", link_columns()));
+  // The counters the file has (a file written before a counter existed lacks its column: it stays 0).
+  std::vector<std::size_t> present;
+  std::string columns = "t_s";
+  for (std::size_t k = 0; k < kLinkCounterFields.size(); ++k) {
+    if (!has_link_counter(k)) continue;
+    present.push_back(k);
+    columns += ", " + link_stats_column(k);
+  }
+  columns += ", tap_dropped, max_queue_depth";
+  Stmt s(db_, fmt::format("SELECT {} FROM link_stats ORDER BY id", columns));
   if (!s.ok()) fail("reading its link statistics");
   int rc = 0;
   while ((rc = s.step()) == SQLITE_ROW) {
@@ -1311,7 +1362,7 @@ std::vector<RecordedLinkStats> SessionFileReader::link_stats() const {
     RecordedLinkStats l;
     l.t_s = sqlite3_column_double(q, 0);
     int i = 1;
-    for (const LinkCounterField& f : kLinkCounterFields) l.link.*f.member = as_u64(sqlite3_column_int64(q, i++));
+    for (const std::size_t k : present) l.link.*kLinkCounterFields[k].member = as_u64(sqlite3_column_int64(q, i++));
     l.tap_dropped = as_u64(sqlite3_column_int64(q, i++));
     l.max_queue_depth = as_u64(sqlite3_column_int64(q, i));
     out.push_back(l);

@@ -350,7 +350,17 @@ class SessionFileReader {
   std::uint64_t read_sets(std::uint64_t after_row, std::size_t max, std::vector<daq::RawSample>& out) const;
   [[nodiscard]] std::vector<RecordedEvent> events() const;
   [[nodiscard]] std::vector<RecordedTableState> table_states() const;
+  /// Rows of `link_stats`. A counter the file predates (missing_link_counters()) reads as 0.
   [[nodiscard]] std::vector<RecordedLinkStats> link_stats() const;
+  /// The `link_stats` counter columns (link_stats_column() names) this file lacks because it was
+  /// written before the counter existed: the counters added within schema 1 ("duplicates"). Empty
+  /// for a file of this build. A file that lacks any other column of `link_stats` is refused as
+  /// damaged when it is opened.
+  [[nodiscard]] const std::vector<std::string>& missing_link_counters() const noexcept {
+    return missing_link_counters_;
+  }
+  /// False when kLinkCounterFields[i] is one of missing_link_counters().
+  [[nodiscard]] bool has_link_counter(std::size_t i) const;
   /// Every poll of the table link with its stamp, in time order; empty for a file written before
   /// polls were kept (has_table_polls() false).
   [[nodiscard]] std::vector<TablePoll> table_polls() const;
@@ -366,6 +376,7 @@ class SessionFileReader {
   SessionMetadata metadata_;
   std::vector<SessionCalibration> calibrations_;
   std::vector<SessionChannel> channels_;
+  std::vector<std::string> missing_link_counters_;
 };
 
 }  // namespace redlab::rig

@@ -151,6 +151,11 @@ class SessionReplay {
   /// The FDI events the live session logged, in log order.
   [[nodiscard]] const std::vector<FdiEvent>& recorded_fdi_events() const noexcept { return recorded_fdi_; }
   [[nodiscard]] const ReplayOptions& options() const noexcept { return options_; }
+  /// The table polls the replay's truth is fed with, in time order: the file's `table_polls`, or
+  /// for a file written before they were kept, its table states at the moments they were read.
+  [[nodiscard]] const std::vector<TablePoll>& truth_polls() const noexcept { return polls_; }
+  /// The recorded table states (`table_states`), in time order.
+  [[nodiscard]] const std::vector<RecordedTableState>& table_states() const noexcept { return table_states_; }
 
  private:
   /// What a pipeline needs, as recorded or as the what-if.
