@@ -113,6 +113,10 @@ target_sources(redlab_rig_runtime PRIVATE runtime/src/replay_source.cpp runtime/
 # A session file replayed as recorded and reduced per table position and estimator: bias and
 # variance against the table's truth with standard errors, downsampled series (session_report.hpp).
 target_sources(redlab_rig_runtime PRIVATE runtime/src/session_report.cpp)
+# -- study on a session --
+# A session report in the Monte Carlo study's shapes, one point per table position, with the
+# closed-form LS and ML covariances of the recording's R and block (session_study.hpp).
+target_sources(redlab_rig_runtime PRIVATE runtime/src/session_study.cpp)
 # -- export --
 # A session file as CSV (one file per table) and as a MAT level-5 file (libmatio, from Debian's
 # libmatio-dev), from one flattening of its tables (session_export.hpp, app/docs/export.md).

@@ -1,5 +1,6 @@
 #pragma once
-/// The study report: what `redlab study NAME --out DIR` writes (app/docs/study.md).
+/// The study report: what `redlab study NAME --out DIR` writes (app/docs/study.md), and the same
+/// page for a recorded session (`redlab study --session FILE --out DIR`).
 ///   DIR/report.md        the Markdown report: setup, results tables, plots, the verdicts on the
 ///                        brief's conclusions, and how to reproduce the numbers;
 ///   DIR/summary.csv      one row per point and estimator: variance, bias, ratios to LS;
@@ -16,6 +17,8 @@
 
 #include "redlab/estimators/study.hpp"
 #include "redlab/estimators/study_claims.hpp"
+#include "redlab/rig/session_report.hpp"
+#include "redlab/rig/session_study.hpp"
 
 namespace redlab::app {
 
@@ -36,5 +39,17 @@ std::vector<std::filesystem::path> write_study_report(const estimators::StudyDef
                                                       const std::vector<estimators::ClaimVerdict>& verdicts,
                                                       const StudyProvenance& provenance,
                                                       const std::filesystem::path& dir);
+
+/// A recorded session written up as a study (`redlab study --session FILE`, app/docs/study.md
+/// "On a recorded session"): the same files with the same columns as write_study_report()'s and
+/// report.md with the same sections and plots, one point per table position, from `study` =
+/// rig::session_study(report). The setup describes the recording and lists its positions; the
+/// measured LS and ML variances stand beside the closed forms of the recording's R and block;
+/// fdi.csv leaves empty the figures that need a known fault; the verdicts' section says why a
+/// recording gets none. Throws as write_study_report() does.
+std::vector<std::filesystem::path> write_session_study_report(const rig::SessionReport& report,
+                                                              const rig::SessionStudy& study,
+                                                              const StudyProvenance& provenance,
+                                                              const std::filesystem::path& dir);
 
 }  // namespace redlab::app

@@ -111,6 +111,15 @@ redlab_add_test(test_app_report_cli
   LIBS redlab::rig)
 target_compile_definitions(test_app_report_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
 add_dependencies(test_app_report_cli redlab)
+# -- study on a session --
+# `redlab study --session` on a synthetic table program (tests/support/synthetic_positions.hpp):
+# the simulated study's headers and sections, LS's variance against the closed form of the
+# recording's R, --p-fa, the refusals.
+redlab_add_test(test_app_study_session_cli
+  SOURCES test_study_session_cli.cpp
+  LIBS redlab::rig)
+target_compile_definitions(test_app_study_session_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
+add_dependencies(test_app_study_session_cli redlab)
 # -- export --
 # `redlab export --csv/--mat` on a recording of the simulated rig: rows as `session info` counts
 # them, exact counts, the .mat read back with matio; refusals and their statuses; a file-size limit

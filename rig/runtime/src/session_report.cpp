@@ -59,6 +59,7 @@ class ReportReducer {
     invalid_.assign(positions.size() * kReportEstimators, 0);
     norm_sq_.assign(positions.size() * kReportEstimators, 0.0);
     sets_.assign(positions.size(), 0);
+    fdi_.assign(positions.size(), ReportFdiStats{});
     first_ns_ = span.empty ? 0 : span.first_host_ns;
     const std::int64_t length_ns = span.empty ? 0 : span.last_host_ns - span.first_host_ns;
     // Bins of whole nanoseconds, at least 1 ns, so that the last set falls in the last bin.
@@ -101,6 +102,23 @@ class ReportReducer {
       ++without_;
     }
     if (at_rest && !placed) ++unplaced_;
+    // The detector, as the study counts it (estimators/src/study.cpp): an alarm is raised when the
+    // state leaves monitoring for alarm, confirmed or isolated.
+    {
+      ReportFdiStats& f = placed ? fdi_[cursor_] : fdi_outside_;
+      if (placed && sets_[cursor_] == 0) f.working_at_start = r.mask;
+      if (r.state != estimators::FdiState::kBlind && r.input_ok) {
+        ++f.samples;
+        if (r.instant_alarm) ++f.instant_alarms;
+        f.threshold_max = std::max(f.threshold_max, r.threshold);
+      }
+      const bool raised = fdi_previous_ == estimators::FdiState::kMonitoring &&
+                          (r.state == estimators::FdiState::kAlarm || r.state == estimators::FdiState::kConfirmed ||
+                           r.state == estimators::FdiState::kIsolated);
+      if (raised) ++f.alarms;
+      if (r.isolated_sensor >= 0) ++f.isolations;
+      fdi_previous_ = r.state;
+    }
     int batch = 0;
     if (placed) {
       ++sets_[cursor_];
@@ -140,6 +158,7 @@ class ReportReducer {
     for (std::size_t p = 0; p < positions.size(); ++p) {
       ReportPosition& pos = positions[p];
       pos.sets = sets_[p];
+      pos.fdi = fdi_[p];
       for (std::size_t k = 0; k < kReportEstimators; ++k) {
         ReportEstimatorStats& st = pos.estimators[k];
         st.name = kBankEstimatorNames[k];
@@ -168,11 +187,20 @@ class ReportReducer {
           as.variance_se_m2ps4 = estimators::standard_error(batch_variances);
           st.batches = static_cast<int>(batch_means.n);
         }
+        for (std::size_t b = 0; b < static_cast<std::size_t>(kReportBatches); ++b) {
+          double sum = 0.0;
+          for (std::size_t a = 0; a < 3; ++a) {
+            const RunningMoments& m = batches_[index(p, b, k, a)];
+            sum += m.n > 1 ? estimators::sample_variance(m) : kReportNaN;
+          }
+          st.batch_variance_m2ps4[b] = sum / 3.0;
+        }
       }
     }
     report.sets_at_rest = at_rest_;
     report.sets_moving = moving_;
     report.sets_without_truth = without_;
+    report.fdi_outside_positions = fdi_outside_;
     trace = ReportTrace{};
     trace.bin_s = static_cast<double>(bin_ns_) * 1e-9;
     for (std::size_t i = 0; i < bins_.size(); ++i) {
@@ -214,6 +242,9 @@ class ReportReducer {
   std::vector<std::uint64_t> invalid_;
   std::vector<double> norm_sq_;
   std::vector<std::uint64_t> sets_;
+  std::vector<ReportFdiStats> fdi_;
+  ReportFdiStats fdi_outside_{};
+  estimators::FdiState fdi_previous_{estimators::FdiState::kBlind};
   std::int64_t first_ns_{0};
   std::int64_t bin_ns_{1};
   std::vector<ReportBin> bins_;
@@ -289,7 +320,14 @@ std::vector<ReportPosition> table_positions(const std::vector<TablePoll>& polls,
 }
 
 SessionReport make_session_report(const std::filesystem::path& file, const std::function<bool()>& keep_going) {
-  SessionReplay replay(file, ReplayOptions{});
+  return make_session_report(file, ReplayOptions{}, keep_going);
+}
+
+SessionReport make_session_report(const std::filesystem::path& file, const ReplayOptions& options,
+                                  const std::function<bool()>& keep_going) {
+  ReplayOptions fast = options;
+  fast.pacing = ReplayPacing{1.0, true};
+  const SessionReplay replay(file, fast);
   SessionReport report;
   report.file = file;
   report.metadata = replay.metadata();
@@ -299,6 +337,7 @@ SessionReport make_session_report(const std::filesystem::path& file, const std::
   report.duration_s = replay.duration_s();
   report.caveats = replay.caveats();
   report.notes = replay.notes();
+  report.changes = replay.changes();
   report.recorded_fdi_events = replay.recorded_fdi_events();
   {
     const SessionFileReader reader(file);
@@ -323,10 +362,17 @@ SessionReport make_session_report(const std::filesystem::path& file, const std::
   if (!report.link_stats.empty()) report.link_final = report.link_stats.back();
 
   const std::int64_t zero_ns = report.metadata.session_clock_zero_ns;
-  SessionConfig config = replay.recorded_config(ReplayPacing{1.0, true});
+  // The what-if's pipeline (the recorded one when there is none), at the pacing above.
+  SessionConfig config = replay.session_config();
   for (int s = 0; s < config.pipeline.block.sensor_count(); ++s) {
     report.sensor_names.push_back(config.pipeline.block.sensor(s).name);
   }
+  for (int c = 0; c < config.pipeline.block.channel_count(); ++c) {
+    report.axes_inB.push_back(config.pipeline.block.axis_inB(c));
+  }
+  report.noise_R_m2ps4 = config.pipeline.noise.R();
+  report.fdi_options = config.pipeline.bank.fdi;
+  report.sample_period_s = config.pipeline.nominal_sample_period_s;
   const std::vector<TablePoll>& polls = replay.truth_polls();
   report.positions = table_positions(polls, config.table.R_BtoT, config.table.offsets, zero_ns);
   // The commanded attitude: the target of the recorded table state nearest each position's middle.

@@ -28,6 +28,9 @@
 ///             batch (a Kalman filter with a small D on a short position) gets an SE that is
 ///             too small; NaN when fewer than two batches hold two sets.
 ///
+/// The fault detector is counted per position too (ReportFdiStats), as the study counts it per
+/// point: the sets it tested, the alarms raised, the instantaneous alarms and the isolations.
+///
 /// The time series for plots are downsampled into kReportPlotBins bins of equal duration over
 /// the recording: per bin the mean estimate of each estimator and the mean truth (when known),
 /// the rms error norm over the bin's sets at rest, and the parity statistic's largest value (so
@@ -75,6 +78,24 @@ struct ReportEstimatorStats {
   std::uint64_t invalid_sets{0};        ///< sets of the position without one (not observable, not ready)
   double rms_mps2{0.0};                 ///< √(mean ‖e‖²) over those sets (m/s²)
   int batches{0};                       ///< batches with two sets or more: the SEs' sample size
+  /// Per batch, the mean over the three axes of the batch's error variance ((m/s²)²); NaN for a
+  /// batch of fewer than two sets. Two estimators' errors share each batch's noise, so their
+  /// ratio batch by batch has a far smaller spread than the ratio of two independent figures:
+  /// what a ratio's standard error is taken from (rig/session_study.hpp), as the study takes it
+  /// from its runs.
+  std::array<double, kReportBatches> batch_variance_m2ps4{};
+};
+
+/// The fault detector at one position (its sets with a parity space, FdiResult::input_ok).
+struct ReportFdiStats {
+  std::uint64_t samples{0};         ///< sets of the position the detector tested
+  std::uint64_t alarms{0};          ///< alarms raised there (monitoring → alarm, confirmed or isolated)
+  std::uint64_t instant_alarms{0};  ///< sets with ‖p‖² above the threshold
+  std::uint64_t isolations{0};      ///< sensors isolated there
+  double threshold_max{0.0};        ///< largest χ² threshold in force (1); 0 when none was tested
+  /// The working channels on the position's first set (after it); all channels before any
+  /// isolation.
+  estimators::ChannelMask working_at_start{};
 };
 
 /// One table position (see the header comment).
@@ -89,6 +110,7 @@ struct ReportPosition {
   Vec3 f_true_inB{Vec3::Zero()};  ///< the truth at the middle of the position (m/s²)
   std::uint64_t sets{0};          ///< sets with a truth at this position
   std::array<ReportEstimatorStats, estimators::kBankEstimatorCount> estimators{};
+  ReportFdiStats fdi{};
 };
 
 /// The downsampled time series (one entry per non-empty bin, in time order).
@@ -125,13 +147,26 @@ struct SessionReport {
   double duration_s{0.0};                  ///< recorded seconds of sets (first to last host time)
   std::vector<std::string> caveats;        ///< SessionReplay::caveats(): why a replay may not be exact
   std::vector<std::string> notes;          ///< SessionReplay::notes()
+  /// SessionReplay::changes(): the what-if the statistics were made with, one line per change;
+  /// empty when the file was replayed as recorded.
+  std::vector<std::string> changes;
   std::vector<std::string> sensor_names;   ///< the block's sensors, by index ("S1", …)
+  /// The pipeline the file was replayed with (as recorded, or the what-if's): its block's axes,
+  /// the channel noise R the estimators were given ((m/s²)²), the detector's options and the
+  /// nominal sample period (s). What a closed-form error covariance of the replay needs.
+  std::vector<Vec3> axes_inB;
+  MatNN noise_R_m2ps4;
+  estimators::FdiOptions fdi_options{};
+  double sample_period_s{0.0};
 
   ReplayRun run;                           ///< the replay's statistics, FDI events and link
   std::vector<ReportPosition> positions;
   std::uint64_t sets_at_rest{0};           ///< sets with a truth (table at rest)
   std::uint64_t sets_moving{0};            ///< sets whose truth is known but the table was not at rest
   std::uint64_t sets_without_truth{0};     ///< sets whose truth is not known (no poll, a link gap)
+  /// The detector on the sets in no position (the table moving, no truth): what ReportFdiStats
+  /// counts at a position (working_at_start unset).
+  ReportFdiStats fdi_outside_positions{};
   ReportTrace trace;
 
   /// The recorded FDI events of the live session (they equal run.fdi_events when the replay
@@ -151,6 +186,13 @@ struct SessionReport {
 /// SessionFileError for a file that is not a readable session, std::runtime_error when the
 /// replay cannot start.
 SessionReport make_session_report(const std::filesystem::path& file, const std::function<bool()>& keep_going = {});
+
+/// The same with a what-if (ReplayOptions: --cal, --p-fa, --block; the pacing is ignored, the
+/// replay runs as fast as possible): the statistics, the positions and the truth's mounting come
+/// from the what-if's pipeline, and `changes` lists it. Throws ReplayError naming the option for
+/// a what-if that cannot be made, as SessionReplay does.
+SessionReport make_session_report(const std::filesystem::path& file, const ReplayOptions& options,
+                                  const std::function<bool()>& keep_going = {});
 
 /// The positions of a track of table polls (in time order) as make_session_report() finds them:
 /// spans of consecutive poll intervals at rest, with the attitude and the truth of TableTrack
