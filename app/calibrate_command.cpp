@@ -65,8 +65,9 @@ struct CalibrateArgs {
   bool table_free{false};
   bool quadratic{false};
   bool table_offsets{false};
-  std::string record;  ///< --record FILE: the session file the wizard's session is recorded into
-  bool force{false};   ///< --force: replace an existing --record file
+  std::string record;      ///< --record FILE: the session file the wizard's session is recorded into
+  bool force{false};       ///< --force: replace an existing --record file
+  bool no_record{false};   ///< --no-record: do not record the wizard's session
   std::vector<double> table_tilt_deg;  ///< simulated rig: its table's offsets (roll, pitch) in degrees
   std::string from;
   CLI::Option* rig_opt{nullptr};
@@ -253,6 +254,19 @@ void print_result(const rig::CalibrationResult& r, const estimators::Block& bloc
   print_fit(fit, block);
 }
 
+/// Where the wizard's session is recorded without --record: beside the calibration file, its stem
+/// with "-session.sqlite" (cal.toml → cal-session.sqlite). An existing recording is never replaced:
+/// the first of cal-session-2.sqlite, cal-session-3.sqlite … that does not exist is taken.
+std::string calibrate_default_session_path(const std::string& out) {
+  const std::filesystem::path p(out);
+  const std::filesystem::path stem = p.parent_path() / p.stem();
+  std::filesystem::path candidate = stem.string() + "-session.sqlite";
+  for (int n = 2; std::filesystem::exists(candidate); ++n) {
+    candidate = stem.string() + "-session-" + std::to_string(n) + ".sqlite";
+  }
+  return candidate.string();
+}
+
 /// `--table-free --from FILE`: a recording of still orientations of unknown attitude.
 ExitCode calibrate_table_free(const CalibrateArgs& a) {
   if (a.from.empty()) {
@@ -399,7 +413,9 @@ ExitCode calibrate(const CalibrateArgs& a) {
   // The recorder once the plan is accepted and before the session starts, so that the file holds
   // every set the wizard saw (recorder.hpp); a SessionFileError gets its status in run_subcommand().
   std::optional<rig::Recorder> recorder;
-  if (!a.record.empty()) {
+  std::string record = a.record;
+  if (record.empty() && !a.no_record) record = calibrate_default_session_path(a.out);
+  if (!record.empty()) {
     rig::RecordingInfo info;
     info.lab = "calibration";
     if (a.rig_opt->count() == 0) {
@@ -407,10 +423,10 @@ ExitCode calibrate(const CalibrateArgs& a) {
     } else {
       info.rig_file = a.rig;
     }
-    info.command_line = "redlab calibrate --plan " + a.plan + " --record " + a.record + " --out " + a.out;
+    info.command_line = "redlab calibrate --plan " + a.plan + " --record " + record + " --out " + a.out;
     rig::RecorderOptions ro;
     ro.overwrite = a.force;
-    recorder.emplace(session, a.record, info, ro);
+    recorder.emplace(session, record, info, ro);
   }
   const rig::Transition started = session.start();
   rig::SessionSnapshot snap;
@@ -421,7 +437,7 @@ ExitCode calibrate(const CalibrateArgs& a) {
         session.stop();
         recorder->stop();
         std::error_code ec;
-        std::filesystem::remove(a.record, ec);  // it holds no sample set: nothing recorded is lost
+        std::filesystem::remove(record, ec);  // it holds no sample set: nothing recorded is lost
       }
       throw LinkError(started.message);
     }
@@ -432,7 +448,8 @@ ExitCode calibrate(const CalibrateArgs& a) {
               version_and_seed(a.rig_opt->count() == 0 ? std::optional<std::uint64_t>(a.seed) : std::nullopt).c_str());
   if (recorder) {
     recorder->start();
-    std::printf("recording the calibration's session to %s\n", a.record.c_str());
+    std::printf("recording the calibration's session to %s%s\n", record.c_str(),
+                a.record.empty() ? " (--no-record to leave it out)" : "");
   }
   if (tty_in) std::printf("type p (pause), r (resume), q (abort) and Enter at any time\n");
   std::fflush(stdout);
@@ -519,7 +536,7 @@ ExitCode calibrate(const CalibrateArgs& a) {
     const rig::RecorderStatus st = recorder->status();
     recording_failed = st.state == rig::RecorderState::kFailed || st.counts.tap_dropped > 0;
     if (st.state == rig::RecorderState::kFailed) std::printf("%s\n", st.message.c_str());
-    std::printf("recorded %s: %llu sets, %llu events; dropped by the recorder %llu\n", a.record.c_str(),
+    std::printf("recorded %s: %llu sets, %llu events; dropped by the recorder %llu\n", record.c_str(),
                 static_cast<unsigned long long>(st.counts.sets), static_cast<unsigned long long>(st.counts.events),
                 static_cast<unsigned long long>(st.counts.tap_dropped));
   }
@@ -579,6 +596,10 @@ void add_calibrate_command(CLI::App& app) {
       "also record the calibration's session (every raw set, the table, the wizard's steps) into this session file "
       "(rig/docs/session-file.md)");
   cmd->add_flag("--force", args->force, "with --record: replace an existing file")->needs(record);
+  CLI::Option* no_record = cmd->add_flag(
+      "--no-record", args->no_record,
+      "do not record the wizard's session (by default it goes beside --out: cal.toml's into cal-session.sqlite)");
+  no_record->excludes(record);
   CLI::Option* offsets = cmd->add_flag(
       "--table-offsets", args->table_offsets,
       "also fit the table's offsets: its base's tilt and its roll encoder's zero (the plan must move both axes; "
@@ -594,7 +615,7 @@ void add_calibrate_command(CLI::App& app) {
                                       "with --table-free: the recording, time then one column per channel "
                                       "(rig/docs/sample-file.md)");
   from->needs(table_free);
-  table_free->excludes(args->rig_opt)->excludes(seed)->excludes(spread)->excludes(speed)->excludes(offsets)->excludes(tilt)->excludes(record);
+  table_free->excludes(args->rig_opt)->excludes(seed)->excludes(spread)->excludes(speed)->excludes(offsets)->excludes(tilt)->excludes(record)->excludes(no_record);
   args->rig_opt->excludes(block)->excludes(seed)->excludes(spread)->excludes(speed)->excludes(tilt);
   cmd->callback([args] { run_subcommand("calibrate", [&] { return calibrate(*args); }); });
 }

@@ -85,15 +85,17 @@ TEST(CalibrateCli, WritesACalibrationThatMatchesTheSimulatedUnitsWithinItsStanda
   const std::string dir = temp_dir();
   const std::string cal = dir + "/cal.toml";
   const auto start = std::chrono::steady_clock::now();
+  // Without --record the wizard's session is recorded beside the calibration file.
   const std::string session = dir + "/cal-session.sqlite";
-  const CliResult r = redlab(std::string("calibrate --plan 6 --seconds 1 ") + kFast + " --out '" + cal +
-                             "' --record '" + session + "'");
+  const CliResult r = redlab(std::string("calibrate --plan 6 --seconds 1 ") + kFast + " --out '" + cal + "'");
   const double took_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
   EXPECT_TRUE(contains(r.out, "predicted standard errors")) << r.out;
   EXPECT_TRUE(contains(r.out, "progress: ")) << "stdout is a pipe: plain progress lines";
   EXPECT_FALSE(contains(r.out, "\r")) << "no progress bar on a pipe";
   EXPECT_TRUE(contains(r.out, "wrote " + cal)) << r.out;
+  EXPECT_TRUE(contains(r.out, "recording the calibration's session to " + session + " (--no-record to leave it out)"))
+      << r.out;
   // The output's header names the software and the simulated rig's seed (default 1).
   const CliResult version = redlab("--version");  // "redlab 0.1.0"
   EXPECT_TRUE(contains(r.out, "\nversion: " + version.out.substr(0, version.out.find('\n')) + ", seed 1\n")) << r.out;
@@ -267,8 +269,11 @@ TEST(CalibrateAcceptance, CalibratedRunIsolatesNoHealthySensorIn60SecondsWhereNo
   const std::string dir = temp_dir();
   const std::string cal = dir + "/cal.toml";
   // The same units (block n4-octa, seed 1, 100 Hz: run's defaults) calibrated on the table.
-  const CliResult c = redlab(std::string("calibrate --plan 6 --seconds 2 ") + kFast + " --out '" + cal + "'");
+  const CliResult c =
+      redlab(std::string("calibrate --plan 6 --seconds 2 ") + kFast + " --out '" + cal + "' --no-record");
   ASSERT_EQ(c.exit_code, 0) << c.out << c.err;
+  EXPECT_FALSE(std::filesystem::exists(dir + "/cal-session.sqlite")) << "--no-record: no session file";
+  EXPECT_FALSE(contains(c.out, "recording the calibration's session")) << c.out;
 
   const CliResult nominal = redlab("run --unit-spread --nominal --no-dashboard --duration 3");
   const std::vector<double> at = isolation_times(nominal.out);
