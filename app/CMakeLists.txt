@@ -23,6 +23,7 @@ target_sources(redlab_app PRIVATE
   run_command.cpp
   table_command.cpp
   run/dashboard.cpp
+  run/dashboard_view.cpp
   run/table_text.cpp
   run/terminal.cpp)
 # -- reports: what the study's report and the session report share (numbers, files, plots) --

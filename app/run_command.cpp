@@ -1,7 +1,7 @@
 // `redlab run`: the live view. Argument handling and wiring: the bench itself is a rig::Session
 // (simulated rig as a child process, or a rig file; sensor board; tilt table), and this file shows
-// it as the terminal dashboard (run/dashboard) or headless status lines and a summary. The page
-// is app/docs/run.md.
+// it as the terminal dashboard (run/dashboard, driven by run/dashboard_view) or headless status
+// lines and a summary. The page is app/docs/run.md.
 #include <poll.h>
 #include <unistd.h>
 
@@ -9,7 +9,6 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <deque>
 #include <filesystem>
 #include <memory>
 #include <optional>
@@ -31,18 +30,13 @@
 #include "redlab/rig/table_profile.hpp"
 #include "redlab/rig/table_text.hpp"
 #include "run/dashboard.hpp"
+#include "run/dashboard_view.hpp"
 #include "run/terminal.hpp"
 #include "version_line.hpp"
 
 namespace redlab::app {
 namespace {
 
-/// Dashboard redraw period (~10 Hz).
-constexpr std::chrono::milliseconds kFramePeriod{100};
-/// Table step of an arrow key (rad).
-constexpr double kKeyStep_rad = 5.0 * kDegToRad;
-/// Longest note typed on the dashboard (bytes).
-constexpr std::size_t kMaxNoteBytes = 400;
 /// A run that has processed no sample set this long after the board's link came up ends with
 /// exit 3 (s). A board streams from power-up, and the simulated rig's first set comes one period
 /// after it is ready (0.1 s at its slowest 10 Hz): 5 s is 50 periods at 10 Hz, and leaves room
@@ -73,94 +67,14 @@ struct RunArgs {
   CLI::Option* profile_opt{nullptr};
 };
 
-/// The fault kinds the dashboard's `f` key cycles through, with the value it uses for each.
-struct FaultPreset {
-  const char* kind;
-  const char* value;  ///< "" for kinds without a value
-};
-constexpr FaultPreset kFaultCycle[] = {
-    {"bias-step", "1.0"}, {"bias-ramp", "0.5"}, {"stuck", ""}, {"dead-zero", ""},
-    {"dead-rail", ""},    {"noise", "20"},      {"scale", "1.2"}, {"dropout", "0.05"},
-};
-constexpr std::size_t kFaultCycleSize = sizeof(kFaultCycle) / sizeof(kFaultCycle[0]);
-
-/// What a dashboard key does.
-enum class RunKeyAction : std::uint8_t {
-  kRollMinus, kRollPlus, kPitchPlus, kPitchMinus, kHome, kStop, kEStop, kReset, kSelect, kFault, kClear,
-  kReadmit, kReadmitAll, kReadings, kNote, kQuit,
-};
-
-/// One dashboard key. Keys::handle() dispatches through kRunKeyBindings and `redlab run --help`
-/// lists it (run_help_footer), so the help names exactly the keys the dashboard has.
-struct RunKeyBinding {
-  Key key;           ///< Key::kChar for a character
-  char ch;           ///< with Key::kChar: the character; '1' stands for 1 … 9 (kSelect)
-  RunKeyAction action;
-  const char* name;  ///< as the help prints it; nullptr: not listed (an alias of the line before)
-  const char* help;  ///< what it does
-};
-constexpr RunKeyBinding kRunKeyBindings[] = {
-    {Key::kLeft, '\0', RunKeyAction::kRollMinus, "←", "roll one step down from the current target"},
-    {Key::kRight, '\0', RunKeyAction::kRollPlus, "→", "roll one step up"},
-    {Key::kUp, '\0', RunKeyAction::kPitchPlus, "↑", "pitch one step up"},
-    {Key::kDown, '\0', RunKeyAction::kPitchMinus, "↓", "pitch one step down"},
-    {Key::kChar, 'h', RunKeyAction::kHome, "h", "home the table"},
-    {Key::kChar, 's', RunKeyAction::kStop, "s", "stop the table; it holds where it is"},
-    {Key::kChar, 'e', RunKeyAction::kEStop, "e", "latch the table's emergency stop"},
-    {Key::kChar, 'r', RunKeyAction::kReset, "r", "reset the emergency stop and latched faults"},
-    {Key::kChar, '1', RunKeyAction::kSelect, "1-9", "select a sensor"},
-    {Key::kChar, 'f', RunKeyAction::kFault, "f",
-     "simulated rig: clear the selected sensor, then inject the next fault of its own cycle"},
-    {Key::kChar, 'c', RunKeyAction::kClear, "c",
-     "simulated rig: clear the selected sensor's faults (it stays excluded until re-admitted)"},
-    {Key::kChar, 'a', RunKeyAction::kReadmit, "a", "re-admit the selected sensor (readmit N)"},
-    {Key::kChar, 'A', RunKeyAction::kReadmitAll, "A", "re-admit every excluded sensor (readmit all)"},
-    {Key::kChar, 'p', RunKeyAction::kReadings, "p", "show or hide the readings panel (counts and m/s² per channel)"},
-    {Key::kChar, 'n', RunKeyAction::kNote, "n", "with --record: type a note (Enter saves it, Esc drops it)"},
-    {Key::kChar, 'q', RunKeyAction::kQuit, "q", "quit (Ctrl-C too)"},
-    {Key::kChar, 'Q', RunKeyAction::kQuit, nullptr, ""},
-};
-
-/// The binding of a key press, or nullptr for a key the dashboard does not use.
-const RunKeyBinding* run_key_binding(const KeyPress& k) {
-  const bool digit = k.key == Key::kChar && k.ch >= '1' && k.ch <= '9';
-  for (const RunKeyBinding& b : kRunKeyBindings) {
-    if (b.key == k.key && (k.key != Key::kChar || b.ch == (digit ? '1' : k.ch))) return &b;
-  }
-  return nullptr;
-}
-
 /// The end of `redlab run --help`: the fault kinds of the command language (rig::kFaultWordList,
-/// the list its parser refuses an unknown kind with), the dashboard's keys (kRunKeyBindings) and
-/// the `f` key's cycle (kFaultCycle).
+/// the list its parser refuses an unknown kind with) and the dashboard's keys with the `f` key's
+/// cycle (run_dashboard_keys_help(), from the table the dashboard dispatches through).
 std::string run_help_footer() {
-  std::string cycle;
-  for (const FaultPreset& p : kFaultCycle) {
-    cycle += fmt::format("{}{}{}{}", cycle.empty() ? "" : ", ", p.kind, *p.value == '\0' ? "" : " ", p.value);
-  }
   std::string text = fmt::format(
-      "Fault kinds, for --at \"T:fault SENSOR KIND [VALUE]\" (the simulated rig only):\n  {}\n"
-      "\nDashboard keys (a table step is {:g}°):\n",
-      rig::kFaultWordList, kKeyStep_rad * kRadToDeg);
-  for (const RunKeyBinding& b : kRunKeyBindings) {
-    if (b.name == nullptr) continue;
-    text += fmt::format("  {:<5} {}\n", b.name, b.help);
-    if (b.action == RunKeyAction::kFault) text += fmt::format("        ({})\n", cycle);
-  }
+      "Fault kinds, for --at \"T:fault SENSOR KIND [VALUE]\" (the simulated rig only):\n  {}\n\n", rig::kFaultWordList);
+  text += run_dashboard_keys_help();
   return text + "\nCommands, output and exit statuses: app/docs/run.md";
-}
-
-/// One line of the log as `redlab run` prints it ("t = 2.04 s: home: homing (table)").
-std::string event_line(const rig::Session& session, const rig::SessionEvent& e) {
-  if (e.kind == rig::SessionEvent::Kind::kCommand) {
-    const std::optional<rig::CommandOutcome> o = session.outcome(e.command_id);
-    const std::string command = o ? o->command : std::string("?");
-    if (e.source == "table") return fmt::format("t = {:.2f} s: {}: {} (table)", e.t_s, command, e.text);
-    if (e.source == "simulated rig") return fmt::format("t = {:.2f} s: {} (simulated rig): {}", e.t_s, command, e.text);
-    return fmt::format("t = {:.2f} s: {}: {} ({})", e.t_s, command, e.text, rig::to_string(e.status));
-  }
-  if (e.kind == rig::SessionEvent::Kind::kSim) return "sim: " + e.text;
-  return fmt::format("t = {:.2f} s: {} ({})", e.t_s, e.text, e.source);
 }
 
 /// "no sample sets received from DEVICE in N s: what arrived, what to check" (app/docs/run.md,
@@ -389,70 +303,6 @@ std::optional<rig::TableProfilePlayer> load_profile(const RunArgs& a, const rig:
   return rig::TableProfilePlayer(std::move(plan.positions));
 }
 
-/// What the run has taken from the session's log: the lines it shows, the FDI events for the
-/// dashboard and the summary, and the failures of the scheduled commands (which decide exit 1).
-struct RunLog {
-  /// Lines the dashboard keeps: more than the tallest screen shows, and all of them are printed
-  /// when it closes.
-  static constexpr std::size_t kMessages = 64;
-
-  bool dashboard{false};
-  std::deque<std::string> messages;        ///< dashboard: the newest kMessages lines
-  std::deque<rig::SessionEvent> fdi_recent;  ///< dashboard: the newest four FDI events
-  std::vector<rig::FdiEvent> fdi_all;      ///< summary
-  std::vector<std::uint64_t> scheduled;    ///< ids of the --at commands (only their failures make exit 1)
-  int commands_failed{0};
-  std::uint64_t seen{0};
-  /// Dashboard: the line of the table's start-up homing while it runs. It is a state, not an
-  /// outcome, so it leaves the log with the table's next event (in position, stopped, link lost).
-  std::string homing_line;
-
-  void show(const std::string& m) {
-    if (dashboard) {
-      messages.push_back(m);
-      while (messages.size() > kMessages) messages.pop_front();
-    } else {
-      std::printf("%s\n", m.c_str());
-      std::fflush(stdout);
-    }
-  }
-
-  void take(const rig::Session& session) {
-    std::vector<rig::SessionEvent> events;
-    seen = session.events_since(seen, events);
-    for (const rig::SessionEvent& e : events) {
-      if (e.kind == rig::SessionEvent::Kind::kFdi) {
-        if (e.fdi) fdi_all.push_back(*e.fdi);
-        fdi_recent.push_back(e);
-        while (fdi_recent.size() > 4) fdi_recent.pop_front();
-        continue;  // listed in the summary and on the dashboard's FDI line
-      }
-      if (e.kind == rig::SessionEvent::Kind::kComponent && e.status == rig::CommandStatus::kOk && e.text == "active") {
-        continue;  // the bring-up went as planned
-      }
-      if (e.kind == rig::SessionEvent::Kind::kCommand && e.status != rig::CommandStatus::kOk &&
-          std::find(scheduled.begin(), scheduled.end(), e.command_id) != scheduled.end()) {
-        ++commands_failed;
-      }
-      if (e.kind == rig::SessionEvent::Kind::kSim && !dashboard) {
-        std::fprintf(stderr, "%s\n", event_line(session, e).c_str());
-        continue;
-      }
-      if (dashboard && e.kind == rig::SessionEvent::Kind::kTable) {
-        if (!homing_line.empty()) {
-          messages.erase(std::remove(messages.begin(), messages.end(), homing_line), messages.end());
-          homing_line.clear();
-        }
-        // The start-up homing the table link starts by itself (label "start-up", table_link.hpp).
-        if (e.status == rig::CommandStatus::kOk && e.text.rfind("start-up: ", 0) == 0) {
-          homing_line = event_line(session, e);
-        }
-      }
-      show(event_line(session, e));
-    }
-  }
-};
-
 /// The status line headless runs print once a second.
 void print_status_line(const rig::Session& session, const rig::SessionSnapshot& snap) {
   std::string fdi = "no sample yet";
@@ -472,114 +322,6 @@ void print_status_line(const rig::Session& session, const rig::SessionSnapshot& 
               snap.table.have_status ? rig::table_state_word(snap.table.status) : "unknown", ls_err.c_str());
   std::fflush(stdout);
 }
-
-/// The dashboard's keys, turned into Session commands (the dashboard presents; the Session acts).
-/// Returns false on `q`.
-struct Keys {
-  explicit Keys(int sensor_count) : fault_cycle(static_cast<std::size_t>(sensor_count), 0) {}
-
-  int selected_sensor{0};
-  /// Per sensor: the kFaultCycle entry its next `f` injects.
-  std::vector<std::size_t> fault_cycle;
-  bool show_readings{false};
-  /// `n`: typing a note for the recording (Enter saves it, Esc drops it).
-  bool typing_note{false};
-  std::string note;
-  /// The recording, when there is one (notes go into its event log).
-  rig::Recorder* recorder{nullptr};
-
-  /// A key while a note is being typed.
-  void note_key(const KeyPress& k, RunLog& log) {
-    if (k.key != Key::kChar) return;
-    const auto c = static_cast<unsigned char>(k.ch);
-    if (c == '\r' || c == '\n') {
-      if (!note.empty()) {
-        recorder->note(note);
-        log.show("note: " + note);
-      }
-      typing_note = false;
-      note.clear();
-    } else if (c == 0x1b) {
-      typing_note = false;
-      note.clear();
-    } else if (c == 0x7f || c == 0x08) {
-      // One UTF-8 character back.
-      while (!note.empty() && (static_cast<unsigned char>(note.back()) & 0xC0U) == 0x80U) note.pop_back();
-      if (!note.empty()) note.pop_back();
-    } else if (c >= 0x20 && note.size() < kMaxNoteBytes) {
-      note.push_back(k.ch);
-    }
-  }
-
-  bool handle(const KeyPress& k, rig::Session& session, RunLog& log) {
-    if (typing_note) {
-      note_key(k, log);
-      return true;
-    }
-    const auto submit = [&](const std::string& text) {
-      try {
-        (void)session.submit(rig::session_command(session, text));
-      } catch (const rig::SessionCommandError& e) {
-        log.show(e.what());
-      }
-    };
-    const auto move_by = [&](double droll, double dpitch, const char* name) {
-      rig::SessionCommand c;
-      c.kind = rig::SessionCommand::Kind::kTable;
-      c.table.kind = rig::TableRequest::Kind::kMoveBy;
-      c.table.angles = {droll, dpitch};
-      c.text = std::string("key ") + name;
-      c.table.label = c.text;
-      (void)session.submit(std::move(c));
-    };
-    const int sensor = selected_sensor + 1;  // 1-based, as the commands take it
-    const RunKeyBinding* b = run_key_binding(k);
-    if (b == nullptr) return true;
-    switch (b->action) {
-      case RunKeyAction::kRollMinus: move_by(-kKeyStep_rad, 0.0, b->name); break;
-      case RunKeyAction::kRollPlus: move_by(kKeyStep_rad, 0.0, b->name); break;
-      case RunKeyAction::kPitchPlus: move_by(0.0, kKeyStep_rad, b->name); break;
-      case RunKeyAction::kPitchMinus: move_by(0.0, -kKeyStep_rad, b->name); break;
-      case RunKeyAction::kHome: submit("home"); break;
-      case RunKeyAction::kStop: submit("stop"); break;
-      case RunKeyAction::kEStop: submit("estop"); break;
-      case RunKeyAction::kReset: submit("reset"); break;
-      case RunKeyAction::kSelect:
-        if (k.ch - '1' < session.block().sensor_count()) selected_sensor = k.ch - '1';
-        break;
-      case RunKeyAction::kFault:
-        if (session.simulated()) {
-          std::size_t& next = fault_cycle[static_cast<std::size_t>(selected_sensor)];
-          const FaultPreset& p = kFaultCycle[next];
-          next = (next + 1) % kFaultCycleSize;
-          submit(fmt::format("clear {}", sensor));
-          submit(fmt::format("fault {} {} {}", sensor, p.kind, p.value));
-        }
-        break;
-      case RunKeyAction::kClear:
-        if (session.simulated()) submit(fmt::format("clear {}", sensor));
-        break;
-      case RunKeyAction::kReadmit: submit(fmt::format("readmit {}", sensor)); break;
-      case RunKeyAction::kReadmitAll: submit("readmit all"); break;
-      case RunKeyAction::kReadings: show_readings = !show_readings; break;
-      case RunKeyAction::kNote:
-        if (recorder != nullptr) {
-          typing_note = true;
-        } else {
-          log.show("notes go into a recording: run with --record FILE to keep them");
-        }
-        break;
-      case RunKeyAction::kQuit: return false;
-    }
-    return true;
-  }
-
-  /// What `f` injects next on the selected sensor.
-  [[nodiscard]] std::string next_fault() const {
-    const FaultPreset& p = kFaultCycle[fault_cycle[static_cast<std::size_t>(selected_sensor)]];
-    return *p.value == '\0' ? std::string(p.kind) : fmt::format("{} {}", p.kind, p.value);
-  }
-};
 
 ExitCode run(const RunArgs& a) {
   SignalCatcher signals;
@@ -660,13 +402,13 @@ ExitCode run(const RunArgs& a) {
   int commands_sent = 0;
   RunLog log;
   log.dashboard = terminal.has_value();
-  Keys keys(session.block().sensor_count());
+  DashboardKeys keys(session.block().sensor_count());
   keys.recorder = recorder ? &*recorder : nullptr;
   bool recording_failed = false;
   if (recorder) log.show("recording to " + a.record + (terminal ? " (n: type a note)" : ""));
   double next_status_s = 1.0;
-  auto next_frame = std::chrono::steady_clock::now();
-  std::vector<KeyPress> pressed;
+  std::optional<DashboardScreen> screen;
+  if (terminal) screen.emplace(*terminal, session, log, keys);
   for (bool quit = false; !quit;) {
     const double t = session.now_s();
     if (const int sig = SignalCatcher::caught(); sig != 0) {
@@ -727,39 +469,17 @@ ExitCode run(const RunArgs& a) {
         print_status_line(session, snap);
       }
     } else {
-      pressed.clear();
-      pollfd in{STDIN_FILENO, POLLIN, 0};
-      if (::poll(&in, 1, 0) > 0 && (in.revents & (POLLIN | POLLHUP)) != 0 && !read_keys(pressed)) {
+      const DashboardScreen::Turn turn = screen->turn(snap, t);
+      if (turn == DashboardScreen::Turn::kTerminalClosed) {
         end_reason = "the terminal closed";
         quit = true;
-      }
-      for (const KeyPress& k : pressed) quit = !keys.handle(k, session, log) || quit;
-      // A new size (SIGWINCH) or a key is drawn at once; otherwise about ten frames a second.
-      const bool redraw_now = RawTerminal::resized() || !pressed.empty();
-      const auto now = std::chrono::steady_clock::now();
-      if (now >= next_frame || redraw_now) {
-        next_frame = now + kFramePeriod;
-        DashboardData d;
-        d.source = session.config().source_text;
-        d.calibration = session.config().calibration_text;
-        d.block = &session.block();
-        d.rate_Hz = session.config().rate_Hz;
-        d.t_s = t;
-        d.session = &snap;
-        d.fdi_events.assign(log.fdi_recent.begin(), log.fdi_recent.end());
-        d.selected_sensor = keys.selected_sensor;
-        d.simulated = session.simulated();
-        d.next_fault = keys.next_fault();
-        d.show_readings = keys.show_readings;
-        d.messages = log.messages;
-        if (keys.typing_note) d.messages.push_back("note (Enter saves it, Esc drops it): " + keys.note + "_");
-        terminal->size(d.columns, d.rows);
-        terminal->draw(render_dashboard(d));
+      } else if (turn == DashboardScreen::Turn::kQuit) {
+        quit = true;
       }
     }
     if (quit) break;
     // Sleep until the next thing to do, at most one frame; keys and signals end the wait early.
-    int wait_ms = static_cast<int>(kFramePeriod.count());
+    int wait_ms = static_cast<int>(kDashboardFramePeriod.count());
     const double now_s = session.now_s();
     const auto until = [&](double at_s) { wait_ms = std::min(wait_ms, static_cast<int>(std::max(0.0, (at_s - now_s) * 1000.0))); };
     for (const rig::ScheduledCommand& s : schedule) {

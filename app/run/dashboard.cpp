@@ -112,12 +112,15 @@ std::string frame_of(const std::vector<std::string>& lines, int columns, int row
   return frame;
 }
 
+/// The first word pair of the title row.
+const char* dashboard_title(const DashboardData& d) { return d.replay ? "RedLab replay" : "RedLab live"; }
+
 std::string too_small_frame(const DashboardData& d) {
   const int columns = std::max(d.columns, 1);
   std::vector<std::string> lines;
   for (const std::string& paragraph :
-       {fmt::format("RedLab live: this terminal is {} × {} characters; the dashboard needs at least {} × {}.",
-                    d.columns, d.rows, kMinDashboardColumns, kMinDashboardRows),
+       {fmt::format("{}: this terminal is {} × {} characters; the dashboard needs at least {} × {}.",
+                    dashboard_title(d), d.columns, d.rows, kMinDashboardColumns, kMinDashboardRows),
         std::string("Enlarge the window (the dashboard redraws at once), or press q to quit.")}) {
     for (std::string& l : wrap_words(paragraph, columns)) lines.push_back(std::move(l));
   }
@@ -281,12 +284,14 @@ std::string sensor_line(const DashboardData& d) {
   const int n = d.selected_sensor + 1;
   const int count = block.sensor_count();
   if (!d.simulated) {
+    const char* why_long =
+        d.replay ? "(no faults: the recording's sets are replayed)" : "(faults need the simulated rig)";
+    const char* why_short = d.replay ? "(no faults: a replay)" : "(no faults: not simulated)";
     return first_fitting({fmt::format("sensor [{}] {}   a: re-admit {}   A: re-admit every excluded sensor   1-{}: "
-                                      "select a sensor   (faults need the simulated rig)",
-                                      n, name, name, count),
-                          fmt::format("sensor [{}] {}:  a re-admit {}  A re-admit all  1-{} select  (no faults: "
-                                      "not simulated)",
-                                      n, name, name, count)},
+                                      "select a sensor   {}",
+                                      n, name, name, count, why_long),
+                          fmt::format("sensor [{}] {}:  a re-admit {}  A re-admit all  1-{} select  {}", n, name,
+                                      name, count, why_short)},
                          d.columns);
   }
   return first_fitting({fmt::format("sensor [{}] {}   f: inject {}   c: clear its faults   a: re-admit {}   A: "
@@ -298,6 +303,14 @@ std::string sensor_line(const DashboardData& d) {
 }
 
 std::string keys_line(const DashboardData& d) {
+  if (d.replay) {
+    return kDim +
+           first_fitting({std::string("keys: p readings panel  q quit   (the table is played back: a recording cannot "
+                                      "be moved)"),
+                          std::string("q quit  p readings  (a recording cannot be moved)")},
+                         d.columns) +
+           kReset;
+  }
   return kDim +
          first_fitting({std::string("keys: ←/→ roll −/+5°  ↑/↓ pitch +/−5°  h home  s stop  e e-stop  r reset  p "
                                     "readings panel  q quit"),
@@ -374,8 +387,9 @@ std::string render_dashboard(const DashboardData& d) {
 
   // The parts in screen order; the command log follows them.
   std::vector<Part> parts;
-  parts.push_back({{fmt::format("{}RedLab live{}  t = {:.1f} s  block {} ({} channels, {} sensors)  {}  {}", kBold,
-                                kReset, d.t_s, block.name(), block.channel_count(), block.sensor_count(),
+  parts.push_back({{fmt::format("{}{}{}  t = {:.1f} s  block {} ({} channels, {} sensors)  {}  {}", kBold,
+                                dashboard_title(d), kReset, d.t_s, block.name(), block.channel_count(),
+                                block.sensor_count(),
                                 d.rate_Hz > 0.0 ? fmt::format("{:.0f} Hz", d.rate_Hz) : std::string("rate unknown"),
                                 d.source)},
                    kAlways});

@@ -1,9 +1,9 @@
 #pragma once
-// The terminal dashboard of `redlab run`: one full screen of text with ANSI sequences, built
-// from a Session snapshot (estimates, FDI, link, table, truth, statistics, the newest sample
-// set's readings) and the latest events of the session's log. Pure formatting: no I/O, no
-// state; the caller draws the string (RawTerminal::draw) about ten times a second and at once
-// after the terminal's size changed.
+// The terminal dashboard of `redlab run` (and of `redlab replay --dashboard`): one full screen of
+// text with ANSI sequences, built from a Session snapshot (estimates, FDI, link, table, truth,
+// statistics, the newest sample set's readings) and the latest events of the session's log. Pure
+// formatting: no I/O, no state; the caller draws the string (RawTerminal::draw) about ten times a
+// second and at once after the terminal's size changed.
 //
 // Layout promises (app/docs/run.md, "The dashboard"):
 //   - The frame is laid out for d.columns × d.rows and places every row itself (cursor
@@ -33,7 +33,10 @@ inline constexpr int kMinDashboardRows = 24;
 inline constexpr int kMinLogRows = 3;
 
 struct DashboardData {
-  std::string source;        ///< "simulated rig (pid 123)" or "rig bench-A"
+  std::string source;        ///< "simulated rig (pid 123)" or "rig bench-A"; a replay: its file, date and pace
+  /// A recorded session played back (`redlab replay --dashboard`): the title says "RedLab replay",
+  /// and the keys line leaves out the table's keys (a recording cannot be moved).
+  bool replay{false};
   std::string calibration;   ///< which calibration is in force
   const estimators::Block* block{nullptr};
   double rate_Hz{0.0};

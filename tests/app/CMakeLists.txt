@@ -130,3 +130,11 @@ redlab_add_test(test_app_export_cli
   LIBS redlab::rig SQLite::SQLite3 PkgConfig::MATIO)
 target_compile_definitions(test_app_export_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
 add_dependencies(test_app_export_cli redlab)
+# -- replay dashboard --
+# `redlab replay --dashboard` inside tmux (tests/support/tmux_screen.hpp) on a recording with a
+# fault, `redlab replay --record` (the recording of a replay replays as it), and their refusals.
+redlab_add_test(test_app_replay_dashboard_cli
+  SOURCES test_replay_dashboard_cli.cpp
+  LIBS redlab::rig)
+target_compile_definitions(test_app_replay_dashboard_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
+add_dependencies(test_app_replay_dashboard_cli redlab)
