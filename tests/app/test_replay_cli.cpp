@@ -128,6 +128,25 @@ TEST(ReplayCli, AnotherCalibrationFileChangesTheEstimatorsErrors) {
   EXPECT_GT(ls[1], 2.0 * ls[0]);
 }
 
+TEST(ReplayCli, ASessionRecordedWithACalibrationReplaysAsRecorded) {
+  // The session file then holds the fitted axes, whose dual pairs are not orthogonal to the
+  // nominal block's 1e-3: they are checked as `run --cal` checks them, not refused as damaged.
+  const fs::path dir = fresh_dir("replay_cli_calibrated");
+  const fs::path cal = dir / "units.toml";
+  redlab::rig::write_calibration_file(
+      redlab::test::truth_calibration_file(redlab::rig::resolve_block("n4-octa"), 1, 100.0), cal);
+  const fs::path f = dir / "calibrated.sqlite";
+  const redlab::test::CliResult rec =
+      run("run --no-dashboard --duration 1.5 --unit-spread --cal " + q(cal) + " --record " + q(f));
+  ASSERT_EQ(rec.exit_code, 0) << rec.out << rec.err;
+  const redlab::test::CliResult r = run("replay " + q(f) + " --fast");
+  ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  expect_has(r.out, "pipeline: as recorded");
+  expect_has(r.out, "check: the replay as recorded reproduces the recording's");
+  const redlab::test::CliResult rep = run("report " + q(f) + " --out " + q(dir / "report"));
+  EXPECT_EQ(rep.exit_code, 0) << rep.out << rep.err;
+}
+
 TEST(ReplayCli, ABlockOfAnotherChannelCountIsRefusedWithExit2) {
   const fs::path& file = recording();
   ASSERT_TRUE(fs::exists(file));

@@ -320,7 +320,7 @@ void Recorder::run() noexcept {
     writer_->set_metadata("start_utc", utc_timestamp(wall));
     writer_->set_metadata("session_clock_zero_ns", mono - static_cast<std::int64_t>(std::llround(session_s * 1e9)));
     RecordedEvent started;
-    started.t_s = session_s;
+    started.t_s = session_.now_s();  // the session's own clock: a replay's is the recording's, not the host's
     started.kind = RecordedEventKind::kRecorder;
     started.source = "recorder";
     started.text = fmt::format("recording to {}{}", path_.string(),

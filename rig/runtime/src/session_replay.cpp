@@ -132,7 +132,8 @@ bool changed_the_pipeline(const RecordedEvent& e) {
 }  // namespace
 
 std::optional<estimators::Block> exact_block(const std::string& name, const std::vector<Vec3>& axes_inB,
-                                             const std::vector<estimators::Sensor>& sensors) {
+                                             const std::vector<estimators::Sensor>& sensors,
+                                             const estimators::BlockTolerances& tolerances) {
   std::vector<Vec3> given;
   given.reserve(axes_inB.size());
   for (const Vec3& a : axes_inB) {
@@ -140,7 +141,7 @@ std::optional<estimators::Block> exact_block(const std::string& name, const std:
     if (!x) return std::nullopt;
     given.push_back(*x);
   }
-  estimators::Block block(name, std::move(given), sensors);
+  estimators::Block block(name, std::move(given), sensors, tolerances);
   for (int c = 0; c < block.channel_count(); ++c) {
     if (!same_bits(block.axis_inB(c), axes_inB[static_cast<std::size_t>(c)])) return std::nullopt;
   }
@@ -238,10 +239,14 @@ SessionReplay::SessionReplay(const fs::path& file, ReplayOptions options) : path
   std::vector<Vec3> axes;
   for (const SessionChannel& c : channels_) axes.push_back(c.axis_inB);
   const std::vector<estimators::Sensor> sensors = sensors_of(channels_);
+  // The recorded axes are the fitted ones when the session ran with a calibration file: checked
+  // as the calibration's block was (calibration_apply.hpp), not as a nominal block file.
+  estimators::BlockTolerances tolerances;
+  tolerances.pair_cosine = kCalibratedPairCosine;
   try {
-    recorded_.block = exact_block(metadata_.block, axes, sensors);
+    recorded_.block = exact_block(metadata_.block, axes, sensors, tolerances);
     if (!recorded_.block) {
-      recorded_.block.emplace(metadata_.block, axes, sensors);
+      recorded_.block.emplace(metadata_.block, axes, sensors, tolerances);
       caveats_.push_back("the block's axes could not be rebuilt to the last bit: the estimates may differ from the live "
                          "ones in their last digits");
     }

@@ -67,9 +67,12 @@ struct ReplayOptions {
 /// third of them, so each axis is handed over as a vector that normalises to exactly it: the
 /// axis scaled by 1 + k/4096 (k = 0, 1, …, 4095), then the same with each component a unit in
 /// the last place up or down. Returns nullopt when some axis has no such vector among those (about
-/// one axis in 50 000 of random directions; every preset's axes have one).
+/// one axis in 50 000 of random directions; every preset's axes have one). `tolerances` are the
+/// block's checks: a recording made with a calibration holds the fitted axes, which the replay
+/// checks as `redlab run --cal` does (a dual sensor's axes within kCalibratedPairCosine).
 std::optional<estimators::Block> exact_block(const std::string& name, const std::vector<Vec3>& axes_inB,
-                                             const std::vector<estimators::Sensor>& sensors);
+                                             const std::vector<estimators::Sensor>& sensors,
+                                             const estimators::BlockTolerances& tolerances = {});
 
 /// What one replay of a session produced: its final run statistics and its FDI events, in order.
 struct ReplayRun {
