@@ -7,6 +7,8 @@
 #include <fstream>
 #include <string>
 
+#include <unistd.h>
+
 #include <gtest/gtest.h>
 
 #include "redlab/estimators/study.hpp"
@@ -38,6 +40,30 @@ TEST(StudyFile, EveryBuiltInStudyParsesValidatesAndNamesItself) {
     EXPECT_FALSE(s.claims.empty()) << b.name << " checks none of the brief's conclusions";
     EXPECT_GE(s.sweep.point_count(), 2) << b.name;
   }
+}
+
+TEST(StudyFile, AStudyWithoutANameIsNamedAfterItsFileSoCopiesDoNotShareOne) {
+  const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("redlab-study-name-" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  // The shipped studies carry no name: a copy of one is named after the copy.
+  const BuiltinStudy& shipped = builtin_studies().front();
+  for (const char* copy : {"spread-4", "spread-16"}) {
+    std::ofstream(dir / (std::string(copy) + ".toml")) << shipped.toml;
+    EXPECT_EQ(load_study_file(dir / (std::string(copy) + ".toml")).name, copy);
+  }
+  // A name in the file wins; an empty one is refused, naming the field.
+  std::ofstream(dir / "named.toml") << "name = \"mine\"\nblock = \"n4-octa\"\n";
+  EXPECT_EQ(load_study_file(dir / "named.toml").name, "mine");
+  std::ofstream(dir / "empty.toml") << "name = \"\"\nblock = \"n4-octa\"\n";
+  try {
+    load_study_file(dir / "empty.toml");
+    ADD_FAILURE() << "an empty name was accepted";
+  } catch (const StudyFileError& e) {
+    EXPECT_NE(std::string(e.what()).find("name: empty"), std::string::npos) << e.what();
+  }
+  // Text without a file and without a name has nothing to be named after.
+  EXPECT_THROW(parse_study_toml("block = \"n4-octa\"\n", "text"), StudyFileError);
+  std::filesystem::remove_all(dir);
 }
 
 TEST(StudyFile, FieldsReachTheDefinition) {

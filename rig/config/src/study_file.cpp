@@ -543,7 +543,7 @@ estimators::Sweep read_sweep(const Reader& r, const toml::table& doc, const esti
 }  // namespace
 
 estimators::StudyDefinition parse_study_toml(std::string_view text, const std::string& source_name,
-                                 const std::filesystem::path& base_dir) {
+                                 const std::filesystem::path& base_dir, const std::string& default_name) {
   toml::table doc;
   try {
     doc = toml::parse(text, source_name);
@@ -558,7 +558,7 @@ estimators::StudyDefinition parse_study_toml(std::string_view text, const std::s
               "");
   const toml::node* block_node = doc.get("block");
   if (block_node == nullptr) r.fail(nullptr, "block", "missing; give block = \"n4-octa\" (a preset or a block file)");
-  estimators::StudyDefinition s{.name = r.text(doc, "name", "", ""),
+  estimators::StudyDefinition s{.name = r.text(doc, "name", "", default_name),
                     .title = r.text(doc, "title", "", ""),
                     .description = r.text(doc, "description", "", ""),
                     .base = estimators::StudyCase(r.block(*block_node, "block")),
@@ -566,7 +566,7 @@ estimators::StudyDefinition parse_study_toml(std::string_view text, const std::s
                     .runs = 20,
                     .seed = 1,
                     .claims = {}};
-  if (s.name.empty()) r.fail(doc.get("name"), "name", "missing or empty; give the study a short id");
+  if (s.name.empty()) r.fail(doc.get("name"), "name", "empty; give the study a short id, or leave it out to name the study after its file");
   s.runs = static_cast<int>(r.integer(doc, "runs", "", s.runs, 1, 1'000'000));
   s.seed = static_cast<std::uint64_t>(r.integer(doc, "seed", "", 1, 0, INT64_MAX));
   if (const toml::array* cl = r.array(doc, "claims", "")) {
@@ -602,7 +602,7 @@ estimators::StudyDefinition load_study_file(const std::filesystem::path& path) {
   return parse_study_toml(
       read_config_file<StudyFileError>(path, "study",
                                        "give a built-in study name (redlab study --list) or a TOML file"),
-      path.string(), path.parent_path());
+      path.string(), path.parent_path(), path.stem().string());
 }
 
 std::span<const BuiltinStudy> builtin_studies() {
@@ -619,7 +619,9 @@ std::span<const BuiltinStudy> builtin_studies() {
 
 estimators::StudyDefinition resolve_study(std::string_view name_or_path) {
   for (const BuiltinStudy& b : builtin_studies()) {
-    if (b.name == name_or_path) return parse_study_toml(b.toml, "built-in study " + std::string(b.name));
+    if (b.name == name_or_path) {
+      return parse_study_toml(b.toml, "built-in study " + std::string(b.name), ".", std::string(b.name));
+    }
   }
   const std::filesystem::path path{std::string(name_or_path)};
   if (path.extension() == ".toml" || std::filesystem::exists(path)) return load_study_file(path);

@@ -21,12 +21,14 @@ class StudyFileError : public std::runtime_error {
 };
 
 /// Parses a study from TOML text. `source_name` is used in messages (usually the path); block
-/// files named in the study are looked up relative to `base_dir`. The result has passed
-/// redlab::validate(); its errors are rethrown as StudyFileError naming the source.
+/// files named in the study are looked up relative to `base_dir`. The study's name is its `name`
+/// key, or `default_name` without one (a file's stem: a copy of a study is named after its file);
+/// with neither it is refused. The result has passed redlab::validate(); its errors are rethrown
+/// as StudyFileError naming the source.
 estimators::StudyDefinition parse_study_toml(std::string_view text, const std::string& source_name,
-                                 const std::filesystem::path& base_dir = ".");
+                                 const std::filesystem::path& base_dir = ".", const std::string& default_name = "");
 
-/// Reads and parses a study file.
+/// Reads and parses a study file; without a `name` key the study is named after the file's stem.
 estimators::StudyDefinition load_study_file(const std::filesystem::path& path);
 
 /// A study shipped with RedLab.
