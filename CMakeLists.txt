@@ -19,6 +19,7 @@ option(REDLAB_BUILD_BENCHMARKS "Build the Google Benchmark targets under tests/b
 
 include(cmake/RedlabWarnings.cmake)
 include(cmake/RedlabPch.cmake)
+include(cmake/RedlabUnity.cmake)
 
 if(REDLAB_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)

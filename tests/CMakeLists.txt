@@ -18,14 +18,19 @@ if(redlab_test_pch)
   target_precompile_headers(redlab_test_pch PRIVATE <gtest/gtest.h> <Eigen/Dense> <string> <vector>)
 endif()
 
-# redlab_add_test(<name> SOURCES <files...> LIBS <targets...>)
-# One executable per test area; GTest discovers the individual tests for CTest.
+# redlab_add_test(<name> SOURCES <files...> LIBS <targets...> [NO_UNITY])
+# One executable per test area; GTest discovers the individual tests for CTest. Its files are
+# compiled in groups (cmake/RedlabUnity.cmake) unless NO_UNITY: for files that each define their
+# own fixtures of the same names.
 function(redlab_add_test name)
-  cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(T "NO_UNITY" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main Eigen3::Eigen)
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
   redlab_set_warnings(${name})
+  if(NOT T_NO_UNITY)
+    redlab_unity_build(${name})
+  endif()
   if(redlab_test_pch)
     target_precompile_headers(${name} REUSE_FROM redlab_test_pch)
   endif()
@@ -48,6 +53,21 @@ add_subdirectory(rig)
 add_subdirectory(gui)
 add_subdirectory(app)
 add_subdirectory(lab_manuals)
+
+# redlab_threaded_tests: every test executable of tests/daq, tests/rig and tests/app (the runtime,
+# the transports and the command line), whatever their names, and the redlab binary the app tests
+# run. The ThreadSanitizer build builds only this (scripts/build --tsan).
+add_custom_target(redlab_threaded_tests)
+add_dependencies(redlab_threaded_tests redlab)
+foreach(area daq rig app)
+  get_property(area_targets DIRECTORY ${area} PROPERTY BUILDSYSTEM_TARGETS)
+  foreach(t IN LISTS area_targets)
+    get_target_property(t_type ${t} TYPE)
+    if(t_type STREQUAL "EXECUTABLE" AND t MATCHES "^test_")
+      add_dependencies(redlab_threaded_tests ${t})
+    endif()
+  endforeach()
+endforeach()
 if(REDLAB_BUILD_BENCHMARKS)
   add_subdirectory(bench)
 endif()

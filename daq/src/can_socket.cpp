@@ -18,6 +18,8 @@
 #include <utility>
 #include <vector>
 
+#include "poll_timeout.hpp"
+
 namespace redlab::daq {
 namespace {
 
@@ -44,13 +46,7 @@ static_assert(can_protocol::kBit == CAN_ERR_PROT_BIT && can_protocol::kForm == C
 
 constexpr int kPollSliceMs = 1;  // wait between retries while the transmit queue is full (ms)
 
-bool is_gone(int e) { return e == ENETDOWN || e == ENODEV || e == ENXIO || e == ENETUNREACH; }
-
-int poll_ms(Clock::time_point now, Clock::time_point deadline) {
-  if (deadline <= now) return 0;
-  auto left = std::chrono::ceil<milliseconds>(deadline - now).count();
-  return static_cast<int>(std::min<long long>(left, kMaxTimeout.count()));
-}
+bool interface_gone(int e) { return e == ENETDOWN || e == ENODEV || e == ENXIO || e == ENETUNREACH; }
 
 struct Word {
   std::uint32_t bit;
@@ -329,7 +325,7 @@ IoStatus CanSocket::receive(CanReceived& out, milliseconds timeout) noexcept {
     if (n < 0) {
       const int e = errno;
       if (e == EINTR) continue;
-      if (is_gone(e)) return lose_socket(e, "receive");
+      if (interface_gone(e)) return lose_socket(e, "receive");
       if (e != EAGAIN) {
         return record(make_error(TransportError::kIoFailed, e, device(), "recvmsg failed", ""));
       }
@@ -338,7 +334,7 @@ IoStatus CanSocket::receive(CanReceived& out, milliseconds timeout) noexcept {
         return lose_socket(EIO, "receive (socket error without data)");
       }
       pollfd p{fd_, POLLIN, 0};
-      const int r = ::poll(&p, 1, poll_ms(Clock::now(), deadline));
+      const int r = ::poll(&p, 1, detail::poll_timeout_ms(Clock::now(), deadline));
       if (r < 0 && errno != EINTR) {
         const int pe = errno;
         return record(make_error(TransportError::kIoFailed, pe, device(), "poll failed", ""));
@@ -407,7 +403,7 @@ IoStatus CanSocket::send(const CanFrame& frame, milliseconds timeout) noexcept {
     }
     const int e = n < 0 ? errno : EIO;
     if (e == EINTR) continue;
-    if (is_gone(e)) return lose_socket(e, "send");
+    if (interface_gone(e)) return lose_socket(e, "send");
     if (e != EAGAIN && e != ENOBUFS) {
       return record(make_error(TransportError::kIoFailed, e, device(), "send failed", ""));
     }
@@ -420,7 +416,8 @@ IoStatus CanSocket::send(const CanFrame& frame, milliseconds timeout) noexcept {
       return IoStatus::kTimeout;
     }
     pollfd p{fd_, POLLOUT, 0};
-    const int slice = e == ENOBUFS ? std::min(kPollSliceMs, poll_ms(now, deadline)) : poll_ms(now, deadline);
+    const int left_ms = detail::poll_timeout_ms(now, deadline);
+    const int slice = e == ENOBUFS ? std::min(kPollSliceMs, left_ms) : left_ms;
     if (e == ENOBUFS) {
       ::poll(nullptr, 0, slice);
     } else {

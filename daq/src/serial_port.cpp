@@ -13,6 +13,8 @@
 #include <string>
 #include <utility>
 
+#include "poll_timeout.hpp"
+
 namespace redlab::daq {
 namespace {
 
@@ -71,14 +73,7 @@ std::string supported_list() {
 }
 
 /// Errnos by which a read or write says the device itself went away.
-bool is_gone(int e) { return e == EIO || e == ENXIO || e == ENODEV || e == EPIPE || e == EBADF; }
-
-/// poll() timeout in whole milliseconds, rounded up so that a wait never ends early.
-int poll_ms(Clock::time_point now, Clock::time_point deadline) {
-  if (deadline <= now) return 0;
-  auto left = std::chrono::ceil<milliseconds>(deadline - now).count();
-  return static_cast<int>(std::min<long long>(left, kMaxTimeout.count()));
-}
+bool device_gone(int e) { return e == EIO || e == ENXIO || e == ENODEV || e == EPIPE || e == EBADF; }
 
 }  // namespace
 
@@ -230,7 +225,7 @@ IoResult SerialPort::do_read(std::span<std::uint8_t> buffer, milliseconds timeou
   if (buffer.empty()) return {IoStatus::kOk, 0};
   for (;;) {
     pollfd p{fd_, POLLIN, 0};
-    const int r = ::poll(&p, 1, poll_ms(Clock::now(), deadline));
+    const int r = ::poll(&p, 1, detail::poll_timeout_ms(Clock::now(), deadline));
     if (r < 0) {
       if (errno == EINTR) continue;
       const int e = errno;
@@ -253,7 +248,7 @@ IoResult SerialPort::do_read(std::span<std::uint8_t> buffer, milliseconds timeou
     // A hang-up with nothing to read would make poll() return at once forever: the line is gone.
     if (e == EAGAIN && (p.revents & (POLLHUP | POLLERR)) != 0) return {lose_device(EIO, "read (hang-up)"), 0};
     if (e == EAGAIN) continue;
-    if (is_gone(e)) return {lose_device(e, "read"), 0};
+    if (device_gone(e)) return {lose_device(e, "read"), 0};
     return {record(make_error(TransportError::kIoFailed, e, config_.path, "read failed", "")), 0};
   }
 }
@@ -271,13 +266,13 @@ IoResult SerialPort::do_write(std::span<const std::uint8_t> bytes, milliseconds 
     }
     const int e = n < 0 ? errno : EAGAIN;
     if (e == EINTR) continue;
-    if (is_gone(e)) return {lose_device(e, "write"), done};
+    if (device_gone(e)) return {lose_device(e, "write"), done};
     if (e != EAGAIN) {
       return {record(make_error(TransportError::kIoFailed, e, config_.path, "write failed", "")),
               done};
     }
     pollfd p{fd_, POLLOUT, 0};
-    const int r = ::poll(&p, 1, poll_ms(Clock::now(), deadline));
+    const int r = ::poll(&p, 1, detail::poll_timeout_ms(Clock::now(), deadline));
     if (r == 0) {
       if (timeout.count() == 0) return {IoStatus::kWouldBlock, done};
       ++counters_.timeouts;

@@ -23,6 +23,7 @@ using calibration_detail::check_forces;
 using calibration_detail::check_noise;
 using calibration_detail::check_prediction_inputs;
 using calibration_detail::check_scales;
+using calibration_detail::kMaxMisalignment_rad;
 using calibration_detail::kMisfitAlpha;
 
 namespace {
@@ -30,8 +31,6 @@ namespace {
 /// A direction along which the positions' specific forces spread (RMS) by less than this
 /// fraction of their RMS magnitude counts as unvisited: the design's rank test.
 constexpr double kMinSpreadFraction = 0.01;
-/// The fit refuses an axis farther than this from nominal (rad).
-constexpr double kMaxMisalignment_rad = 45.0 * kDegToRad;
 /// Two positions whose residuals correlate beyond this cannot be told apart (outlier aliasing).
 constexpr double kAliasCorrelation = 0.999;
 /// Gauss–Newton of the quadratic model: step cap, and the convergence test on the change of the

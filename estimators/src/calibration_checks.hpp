@@ -14,6 +14,8 @@ namespace redlab::estimators::calibration_detail {
 
 /// False-alarm probability of the misfit test (its 99.9 % point; rule 5 of calibration.hpp).
 inline constexpr double kMisfitAlpha = 1e-3;
+/// A fitted axis farther than this from nominal is refused, by the table fit and the table-free one (rad).
+inline constexpr double kMaxMisalignment_rad = 45.0 * kDegToRad;
 
 /// "channel 3 (S2.a)": 1-based, with the block's label.
 std::string channel_text(const Block& block, int c);

@@ -12,7 +12,6 @@
 namespace redlab::estimators {
 namespace {
 
-constexpr double kInf = std::numeric_limits<double>::infinity();
 /// Siegmund's correction of the CUSUM threshold for the overshoot of a normal random walk.
 constexpr double kSiegmundOvershoot = 1.166;
 

@@ -13,7 +13,6 @@ namespace redlab::estimators {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-constexpr double kInf = std::numeric_limits<double>::infinity();
 /// Relative asymmetry of R tolerated as rounding (R from a fit or a file).
 constexpr double kSymmetryTolerance = 1e-9;
 

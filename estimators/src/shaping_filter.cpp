@@ -19,7 +19,6 @@ using Complex = std::complex<double>;
 using MatX = Eigen::MatrixXd;
 using VecX = Eigen::VectorXd;
 
-constexpr double kTwoPi = 2.0 * kPi;
 /// A root of ω² is taken to lie on the real ω axis (u ≥ 0 real) when its imaginary part is below
 /// this fraction of its modulus: a double root splits by ~√ε·|u| ≈ 1e-8·|u| under rounding.
 constexpr double kAxisRelTol = 1e-6;

@@ -4,6 +4,8 @@
 #include <cmath>
 #include <limits>
 
+#include "redlab/estimators/types.hpp"
+
 namespace redlab::estimators::stats {
 namespace {
 
@@ -16,7 +18,6 @@ double log_gamma(double a) {
 
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kEps = std::numeric_limits<double>::epsilon();
 /// Smallest magnitude the continued-fraction recurrences may divide by.
 constexpr double kTiny = 1e-300;

@@ -17,9 +17,12 @@
 #include <Eigen/QR>
 #include <Eigen/SVD>
 
+#include "calibration_checks.hpp"
 #include "redlab/estimators/number_text.hpp"
 
 namespace redlab::estimators {
+using calibration_detail::channel_text;
+
 namespace {
 
 using Mat2 = Mat<2, 2>;
@@ -40,10 +43,6 @@ constexpr double kMuMin = 1e-15;
 constexpr double kMuMax = 1e12;
 /// The linear (ellipsoid) initial guess needs this many intervals: 9 coefficients of a quadric.
 constexpr int kEllipsoidMinIntervals = 9;
-/// False-alarm probability of the misfit test (as the table fit's).
-constexpr double kMisfitAlpha = 1e-3;
-/// A fitted axis further than this from nominal is refused (as by the table fit).
-constexpr double kMaxMisalignment_rad = 45.0 * kDegToRad;
 
 /// A value with `digits` significant digits, for messages.
 std::string rounded(double x, int digits = 3) {
@@ -52,10 +51,6 @@ std::string rounded(double x, int digits = 3) {
   }
   const double scale = std::pow(10.0, digits - 1 - static_cast<int>(std::floor(std::log10(std::abs(x)))));
   return number_text(std::round(x * scale) / scale);
-}
-
-std::string channel_text(const Block& block, int channel) {
-  return "channel " + std::to_string(channel) + " (" + block.channel_label(channel) + ")";
 }
 
 std::string interval_text(const StillInterval& s, std::size_t j) {
@@ -179,7 +174,7 @@ struct NormalEquations {
 };
 
 /// What the fit works on, fixed over the iterations.
-struct Problem {
+struct TableFreeProblem {
   const TableFreeModel& model;
   const std::vector<StillInterval>& intervals;
   Eigen::LLT<MatNN> llt;       ///< of S = D·R·D (counts²)
@@ -191,13 +186,13 @@ struct Problem {
   std::vector<double> sqrt_n;  ///< √N_j
 };
 
-VecN whitened_residual(const Problem& pr, const MatN3& A, const VecN& b, const Vec3& u, std::size_t j) {
+VecN whitened_residual(const TableFreeProblem& pr, const MatN3& A, const VecN& b, const Vec3& u, std::size_t j) {
   VecN e = pr.intervals[j].mean - (pr.model.gravity_mps2() * (A * u) + b);
   whiten(pr.L, e);
   return pr.sqrt_n[j] * e;
 }
 
-double chi2_of(const Problem& pr, const MatN3& A, const VecN& b, const std::vector<Vec3>& u) {
+double chi2_of(const TableFreeProblem& pr, const MatN3& A, const VecN& b, const std::vector<Vec3>& u) {
   double chi2 = 0.0;
   for (std::size_t j = 0; j < u.size(); ++j) {
     chi2 += whitened_residual(pr, A, b, u[j], j).squaredNorm();
@@ -213,7 +208,7 @@ double chi2_of(const Problem& pr, const MatN3& A, const VecN& b, const std::vect
 /// and the reduced blocks are Πᵀ U_φ Π, Πᵀ g_φ and Πᵀ W_φj. The same as whitening the dense
 /// Jacobian of TableFreeModel::jacobian (the tests check the information against an independent
 /// numerical one), in O(n²) per interval instead of O(n²·p).
-NormalEquations normal_equations(const Problem& pr, const MatN3& A, const VecN& b, const std::vector<Vec3>& u) {
+NormalEquations normal_equations(const TableFreeProblem& pr, const MatN3& A, const VecN& b, const std::vector<Vec3>& u) {
   const int n = pr.model.channel_count();
   const std::size_t m = u.size();
   const double g = pr.model.gravity_mps2();
@@ -374,7 +369,7 @@ bool singular_direction(const Eigen::MatrixXd& S, const Eigen::VectorXd& known_i
 }
 
 /// Directions of the intervals for given A, b: whitened least squares f_j, then normalised.
-void directions_from(const Problem& pr, const MatN3& A, const VecN& b, std::vector<Vec3>& u) {
+void directions_from(const TableFreeProblem& pr, const MatN3& A, const VecN& b, std::vector<Vec3>& u) {
   MatN3 Aw = A;
   whiten(pr.L, Aw);
   const Eigen::LDLT<Mat3> ldlt(Mat3(Aw.transpose() * Aw));
@@ -389,7 +384,7 @@ void directions_from(const Problem& pr, const MatN3& A, const VecN& b, std::vect
 
 /// Per-channel least squares of (a_i, b_i) for given directions (weights N_j; the channels'
 /// correlation is left to the joint fit).
-void channels_from(const Problem& pr, const std::vector<Vec3>& u, MatN3& A, VecN& b) {
+void channels_from(const TableFreeProblem& pr, const std::vector<Vec3>& u, MatN3& A, VecN& b) {
   const double g = pr.model.gravity_mps2();
   Mat<4, 4> H = Mat<4, 4>::Zero();
   std::vector<Vec4> h(u.size());
@@ -413,7 +408,7 @@ void channels_from(const Problem& pr, const std::vector<Vec3>& u, MatN3& A, VecN
 /// Initial guess from nominal scale and bias: alternate directions and per-channel fits, and keep
 /// the pass with the lowest χ² (the alternation need not converge: a channel wired reversed
 /// distorts the first directions).
-void nominal_guess(const Problem& pr, const Block& nominal, const TableFreeOptions& o, MatN3& A, VecN& b,
+void nominal_guess(const TableFreeProblem& pr, const Block& nominal, const TableFreeOptions& o, MatN3& A, VecN& b,
                    std::vector<Vec3>& u) {
   const int n = nominal.channel_count();
   MatN3 A_pass = nominal.N();
@@ -443,7 +438,7 @@ void nominal_guess(const Problem& pr, const Block& nominal, const TableFreeOptio
 /// a 3-D affine subspace: project on it (the 3 leading principal directions), fit the quadric
 /// zᵀMz + vᵀz = 1 by linear least squares, read off centre and shape (A up to an orthogonal
 /// factor), and take the orthogonal factor (proper or not) that best aligns the axes with nominal.
-void linear_guess(const Problem& pr, const Block& nominal, MatN3& A, VecN& b, std::vector<Vec3>& u) {
+void linear_guess(const TableFreeProblem& pr, const Block& nominal, MatN3& A, VecN& b, std::vector<Vec3>& u) {
   const int n = nominal.channel_count();
   const std::size_t m = pr.intervals.size();
   const auto mi = static_cast<Eigen::Index>(m);
@@ -1029,7 +1024,7 @@ TableFreeFit fit_table_free(const Block& nominal, const std::vector<StillInterva
     throw std::invalid_argument("table-free calibration of block '" + nominal.name() +
                                 "': the noise covariance D·R·D (R with c) is not positive definite");
   }
-  Problem pr{model, intervals, s_llt, MatNN(s_llt.matrixL()), s_llt.solve(MatNN::Identity(n, n)),
+  TableFreeProblem pr{model, intervals, s_llt, MatNN(s_llt.matrixL()), s_llt.solve(MatNN::Identity(n, n)),
              model.full_from_reduced(), {}};
   for (const StillInterval& s : intervals) {
     pr.sqrt_n.push_back(std::sqrt(static_cast<double>(s.samples())));
@@ -1169,7 +1164,7 @@ TableFreeFit fit_table_free(const Block& nominal, const std::vector<StillInterva
   cal.chi2 = ne.chi2;
   cal.dof = n * static_cast<int>(m) - p - 2 * static_cast<int>(m);
   cal.se_inflation = 1.0;
-  cal.chi2_per_dof_threshold = misfit_threshold(cal.dof, noise.dof, kMisfitAlpha);
+  cal.chi2_per_dof_threshold = misfit_threshold(cal.dof, noise.dof, calibration_detail::kMisfitAlpha);
   const double chi2_per_dof = cal.chi2 / static_cast<double>(cal.dof);
   if (options.inflate_on_misfit && chi2_per_dof > cal.chi2_per_dof_threshold) {
     cal.se_inflation = std::sqrt(chi2_per_dof);
@@ -1187,7 +1182,7 @@ TableFreeFit fit_table_free(const Block& nominal, const std::vector<StillInterva
     ch.axis_inB = A.row(i).transpose().normalized();
     const Vec3& n0 = nominal.axis_inB(i);
     ch.misalignment_rad = std::atan2(ch.axis_inB.cross(n0).norm(), ch.axis_inB.dot(n0));
-    if (!(ch.misalignment_rad <= kMaxMisalignment_rad)) {
+    if (!(ch.misalignment_rad <= calibration_detail::kMaxMisalignment_rad)) {
       throw std::invalid_argument("table-free calibration of block '" + nominal.name() + "': " +
                                   channel_text(nominal, i) + "'s fitted axis is " +
                                   rounded(ch.misalignment_rad * kRadToDeg) +

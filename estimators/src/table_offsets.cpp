@@ -69,15 +69,15 @@ Problem make_problem(const Block& nominal, const NoiseModel& noise, std::vector<
 
 /// The whitened Jacobian of all parameters, (a_0, b_0, …, a_{n−1}, b_{n−1}, β_x, β_y), and the
 /// whitened residual (when the problem has means), at channels (A, b) and offsets β.
-struct Linearised {
+struct OffsetsLinearised {
   Eigen::MatrixXd J;
   Eigen::VectorXd r;
 };
 
-Linearised linearise(const Problem& pr, const MatN3& A, const VecN& b, const TableOffsets& beta) {
+OffsetsLinearised linearise(const Problem& pr, const MatN3& A, const VecN& b, const TableOffsets& beta) {
   const Vec3 v = table_vertical(beta);
   const Mat<3, 2> V = kGravity * table_vertical_jacobian(beta);
-  Linearised L{Eigen::MatrixXd::Zero(pr.rows(), pr.parameters()), Eigen::VectorXd::Zero(pr.rows())};
+  OffsetsLinearised L{Eigen::MatrixXd::Zero(pr.rows(), pr.parameters()), Eigen::VectorXd::Zero(pr.rows())};
   const Eigen::Index beta_col = kPerChannel * pr.n;
   Eigen::Index row0 = 0;
   for (std::size_t j = 0; j < pr.M.size(); ++j) {
@@ -124,7 +124,7 @@ Eigen::MatrixXd covariance_of(const Eigen::MatrixXd& R, const Eigen::MatrixXd& T
 }
 
 /// The test of check_table_offsets on a linearisation at nominal; throws when it fails.
-void require_offsets_observable(const Linearised& L, int n) {
+void require_offsets_observable(const OffsetsLinearised& L, int n) {
   const Eigen::Index beta_col = kPerChannel * n;
   const Eigen::MatrixXd R = information_factor(L.J);
   const Eigen::Matrix2d Rb = R.bottomRightCorner(2, 2);
@@ -197,7 +197,7 @@ Eigen::MatrixXd reported_jacobian(const Block& nominal, const MatN3& A) {
 /// Gauss–Newton for (A, b, β) from the given values. Throws when it does not converge.
 void gauss_newton(const Problem& pr, MatN3& A, VecN& b, TableOffsets& beta) {
   for (int step = 0; step < kMaxSteps; ++step) {
-    const Linearised L = linearise(pr, A, b, beta);
+    const OffsetsLinearised L = linearise(pr, A, b, beta);
     const Eigen::VectorXd delta = L.J.householderQr().solve(L.r);
     for (int c = 0; c < pr.n; ++c) {
       A.row(c) += delta.segment<3>(kPerChannel * c).transpose();
@@ -263,7 +263,7 @@ PlanPrediction predict_plan_with_table_offsets(const Block& nominal, const std::
   MatN3 A;
   VecN b;
   nominal_channels(nominal, scale_counts_per_mps2, A, b);
-  const Linearised L = linearise(pr, A, b, {});
+  const OffsetsLinearised L = linearise(pr, A, b, {});
   require_offsets_observable(L, pr.n);
   const Eigen::MatrixXd R = information_factor(L.J);
   const Eigen::MatrixXd T = reported_jacobian(nominal, A);
@@ -361,7 +361,7 @@ CalibrationFit fit_calibration_with_table_offsets(const Block& nominal, const st
   }
 
   // Rule 4 of table_offsets.hpp: the joint covariance, with the misfit and noise factors.
-  const Linearised L = linearise(pr, A, b, beta);
+  const OffsetsLinearised L = linearise(pr, A, b, beta);
   const Eigen::MatrixXd cov = covariance_of(information_factor(L.J), reported_jacobian(nominal, A));
   fit.dof -= 2;
   fit.se_inflation = 1.0;

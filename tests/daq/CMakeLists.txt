@@ -1,7 +1,8 @@
 # -- codec tests --
 redlab_add_test(test_daq_codecs
   SOURCES test_crc16.cpp test_cobs.cpp test_serial_codec.cpp test_can_codec.cpp
-  LIBS redlab::daq redlab_test_alloc)
+  LIBS redlab::daq redlab_test_alloc
+  NO_UNITY)  # the serial and CAN codec tests each have their own kWidths, mix and same_set
 # The DBC consistency test reads daq/redlab-board.dbc from the source tree.
 target_compile_definitions(test_daq_codecs PRIVATE REDLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 # -- transport tests --

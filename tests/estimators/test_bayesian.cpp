@@ -7,14 +7,14 @@
 #include "redlab/estimators/least_squares.hpp"
 #include "redlab/estimators/no_redundancy.hpp"
 #include "sim_support.hpp"
+#include "estimator_test_values.hpp"
 
 namespace redlab::estimators {
 namespace {
 
 using test::ChannelSimulator;
 
-/// A static specific force of a block tilted a few degrees from level (m/s²).
-const Vec3 kTiltedGravity_inB(0.9, -1.4, 9.6);
+using test_values::kTiltedGravity_inB;
 
 TEST(Bayesian, WithTheDataPriorMapsAnyTruthToItselfWithoutNoise) {
   // G_B·N_w = I: the estimate is unbiased whatever f is, unlike a fixed-prior estimate.

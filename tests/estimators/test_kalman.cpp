@@ -9,14 +9,14 @@
 
 #include "redlab/estimators/least_squares.hpp"
 #include "sim_support.hpp"
+#include "estimator_test_values.hpp"
 
 namespace redlab::estimators {
 namespace {
 
 using test::ChannelSimulator;
 
-/// A static specific force of a block tilted a few degrees from level (m/s²).
-const Vec3 kTiltedGravity_inB(0.9, -1.4, 9.6);
+using test_values::kTiltedGravity_inB;
 constexpr double kQ = kDefaultKalmanProcessNoise_m2ps4;
 
 /// Steady state of the default filter (A = B = I, D = q·I), from the closed-form scalar Riccati

@@ -6,14 +6,14 @@
 #include <gtest/gtest.h>
 
 #include "sim_support.hpp"
+#include "estimator_test_values.hpp"
 
 namespace redlab::estimators {
 namespace {
 
 using test::ChannelSimulator;
 
-/// A static specific force of a block tilted a few degrees from level (m/s²).
-const Vec3 kTiltedGravity_inB(0.9, -1.4, 9.6);
+using test_values::kTiltedGravity_inB;
 /// Channel noise variance D of the method's figures ((m/s²)²); the figures scale with it.
 constexpr double kD_m2ps4 = 1e-4;
 

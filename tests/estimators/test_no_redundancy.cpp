@@ -6,14 +6,14 @@
 #include <gtest/gtest.h>
 
 #include "sim_support.hpp"
+#include "estimator_test_values.hpp"
 
 namespace redlab::estimators {
 namespace {
 
 using test::ChannelSimulator;
 
-/// A static specific force of a block tilted a few degrees from level (m/s²).
-const Vec3 kTiltedGravity_inB(0.9, -1.4, 9.6);
+using test_values::kTiltedGravity_inB;
 
 TEST(NoRedundancy, PicksAnOrthogonalTriadOfTheSixConeWithTiesToLowestIndices) {
   // On the 54.74° cone, axes 120° apart in azimuth are mutually orthogonal: {0,2,4} and {1,3,5}

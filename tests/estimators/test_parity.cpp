@@ -12,13 +12,14 @@
 #include "redlab/estimators/parity.hpp"
 #include "redlab/estimators/stats.hpp"
 #include "sim_support.hpp"
+#include "estimator_test_values.hpp"
 
 namespace redlab::estimators {
 namespace {
 
 /// Channel noise of 0.01 m/s² sd, independent and equal across channels ((m/s²)²).
-constexpr double kSigma_mps2 = 0.01;
-MatNN equal_noise(int n) { return MatNN::Identity(n, n) * (kSigma_mps2 * kSigma_mps2); }
+using test_values::equal_noise;
+using test_values::kSigma_mps2;
 
 struct MaskSpec {
   const char* preset;

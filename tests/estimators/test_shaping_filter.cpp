@@ -24,7 +24,6 @@
 namespace redlab::estimators {
 namespace {
 
-constexpr double kTwoPi = 2.0 * kPi;
 constexpr double kDt = 1e-3;                // s: 1 kHz sampling in every simulation
 constexpr std::size_t kSamples = 1u << 18;  // samples per simulated record
 constexpr int kSegment = 1024;              // Welch segment length (Δf ≈ 0.98 Hz)

@@ -18,7 +18,6 @@
 namespace redlab::estimators {
 namespace {
 
-constexpr double kTwoPi = 2.0 * kPi;
 
 std::vector<double> white(std::size_t n, double sigma, std::uint64_t seed) {
   std::mt19937_64 rng(seed);

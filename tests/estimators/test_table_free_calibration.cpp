@@ -816,10 +816,10 @@ TEST(TableFreeFit, RejectsInconsistentInputNamingTheField) {
   EXPECT_NE(message(bad, unit.noise, {}).find("interval 4 (samples 400–400) has no samples"), std::string::npos);
   bad = good;
   bad[2].mean(6) = std::nan("");
-  EXPECT_NE(message(bad, unit.noise, {}).find("the mean of channel 6 (S4.a) is not finite"), std::string::npos);
+  EXPECT_NE(message(bad, unit.noise, {}).find("the mean of channel 7 (S4.a) is not finite"), std::string::npos);
   NoiseModel nm = unit.noise;
   nm.c(2) = 0.0;
-  EXPECT_NE(message(good, nm, {}).find("noise c of channel 2 (S2.a) is 0"), std::string::npos);
+  EXPECT_NE(message(good, nm, {}).find("noise c of channel 3 (S2.a) is 0"), std::string::npos);
   nm = unit.noise;
   nm.R = MatNN::Identity(3, 3);
   EXPECT_NE(message(good, nm, {}).find("noise R is 3×3, expected 8×8"), std::string::npos);
@@ -828,12 +828,12 @@ TEST(TableFreeFit, RejectsInconsistentInputNamingTheField) {
   EXPECT_NE(message(good, unit.noise, o).find("give both"), std::string::npos);
   o.nominal_bias_counts = VecN::Zero(8);
   o.nominal_scale_counts_per_mps2(1) = -kNominalScale;
-  EXPECT_NE(message(good, unit.noise, o).find("nominal scale of channel 1 (S1.b) is -1044"), std::string::npos);
+  EXPECT_NE(message(good, unit.noise, o).find("nominal scale of channel 2 (S1.b) is -1044"), std::string::npos);
   // A block whose channel 3 is wired reversed: its axis fits 180° from nominal.
   MatN3 reversed = unit.A;
   reversed.row(3) *= -1.0;
   EXPECT_NE(message(exact_intervals(reversed, unit.b, f, 100), unit.noise, nominal_options(8))
-                .find("channel 3 (S2.b)'s fitted axis is"),
+                .find("channel 4 (S2.b)'s fitted axis is"),
             std::string::npos)
       << message(exact_intervals(reversed, unit.b, f, 100), unit.noise, nominal_options(8));
 }

@@ -7,7 +7,8 @@ target_compile_definitions(test_rig_block_file PRIVATE
 redlab_add_test(test_rig_sensor_models
   SOURCES test_adc.cpp test_adxl203.cpp test_kx67.cpp test_sensor_faults.cpp
           test_sensor_board_model.cpp
-  LIBS redlab::rig redlab_test_alloc)
+  LIBS redlab::rig redlab_test_alloc
+  NO_UNITY)  # each sensor model's test has its own supply, temperature and make_channel
 # -- tilt table tests --
 redlab_add_test(test_rig_table
   SOURCES test_table_kinematics.cpp test_table_model.cpp

@@ -14,6 +14,7 @@
 #include "redlab/rig/sim_component.hpp"
 #include "redlab/rig/table_link.hpp"
 #include "redlab/rig/table_server.hpp"
+#include "closed_port.hpp"
 
 namespace redlab::rig {
 namespace {
@@ -135,19 +136,7 @@ TEST(Component, AFaultWhileActiveIsFoundByTheHealthCheck) {
   EXPECT_FALSE(c.check_health()) << "reported once";
 }
 
-/// A loopback TCP port that nothing listens on.
-std::uint16_t closed_port() {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  a.sin_port = 0;
-  EXPECT_EQ(::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
-  socklen_t len = sizeof a;
-  ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
-  ::close(fd);
-  return ntohs(a.sin_port);
-}
+using test::closed_port;
 
 TEST(TableLinkComponent, ATableThatCannotBeReachedFailsActivationNamingItAndRecoversOnceItAnswers) {
   const std::uint16_t port = closed_port();

@@ -18,6 +18,7 @@
 #include "redlab/rig/session_setup.hpp"
 #include "redlab/rig/table_controller.hpp"
 #include "redlab/rig/table_server.hpp"
+#include "closed_port.hpp"
 
 namespace redlab::rig {
 namespace {
@@ -71,17 +72,7 @@ bool table_at_rest(Session& s) {
   });
 }
 
-std::uint16_t closed_port() {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  EXPECT_EQ(::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
-  socklen_t len = sizeof a;
-  ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
-  ::close(fd);
-  return ntohs(a.sin_port);
-}
+using test::closed_port;
 
 TEST(Session, BringsTheComponentsUpInDependencyOrderAndDownInReverse) {
   Session s(simulated());

@@ -28,11 +28,6 @@ double wrap(double a) {
 
 bool within(const TableAngles& a, const TableLimits& l) { return l.roll.contains(a.roll_rad) && l.pitch.contains(a.pitch_rad); }
 
-/// The travel between two attitudes (rad): both axes move at once, so the larger step.
-double travel(const TableAngles& a, const TableAngles& b) {
-  return std::max(std::abs(a.roll_rad - b.roll_rad), std::abs(a.pitch_rad - b.pitch_rad));
-}
-
 /// Nearest attitude next, starting from level: a short tour for plans whose order is free.
 std::vector<std::size_t> short_tour(const std::vector<PlanPosition>& p) {
   std::vector<std::size_t> order;
@@ -41,7 +36,7 @@ std::vector<std::size_t> short_tour(const std::vector<PlanPosition>& p) {
   for (std::size_t k = 0; k < p.size(); ++k) {
     std::size_t best = p.size();
     for (std::size_t i = 0; i < p.size(); ++i) {
-      if (!used[i] && (best == p.size() || travel(at, p[i].angles) < travel(at, p[best].angles) - 1e-12)) best = i;
+      if (!used[i] && (best == p.size() || travel_rad(at, p[i].angles) < travel_rad(at, p[best].angles) - 1e-12)) best = i;
     }
     used[best] = true;
     order.push_back(best);
@@ -61,7 +56,7 @@ CalibrationPlan in_order(CalibrationPlan plan, const std::vector<std::size_t>& o
   return out;
 }
 
-std::string degrees_text(double rad) { return estimators::number_text(std::round(rad * kRadToDeg * 1e3) / 1e3); }
+std::string plan_degrees_text(double rad) { return estimators::number_text(std::round(rad * kRadToDeg * 1e3) / 1e3); }
 
 CalibrationPlan tumble(int n, std::string_view spec, const PlanRig& rig) {
   CalibrationPlan plan;
@@ -103,7 +98,7 @@ CalibrationPlan optimal(int n, std::string_view spec, const PlanRig& rig) {
   if (static_cast<int>(candidates.size()) < n) {
     throw PlanSpecError(fmt::format("--plan {}: the table's limits leave {} distinct attitudes on the {}° grid; ask "
                                     "for at most {} positions",
-                                    spec, candidates.size(), degrees_text(kOptimalGridStep_rad), candidates.size()));
+                                    spec, candidates.size(), plan_degrees_text(kOptimalGridStep_rad), candidates.size()));
   }
   const estimators::OptimalPlan best = estimators::optimal_plan(rig.block, forces, n, rig.seconds, rig.noise,
                                                                 rig.scale_counts_per_mps2, rig.quadratic);
@@ -125,6 +120,10 @@ CalibrationPlan optimal(int n, std::string_view spec, const PlanRig& rig) {
 }
 
 }  // namespace
+
+double travel_rad(const TableAngles& a, const TableAngles& b) noexcept {
+  return std::max(std::abs(a.roll_rad - b.roll_rad), std::abs(a.pitch_rad - b.pitch_rad));
+}
 
 TableLimits intersect(const TableLimits& a, const TableLimits& b) noexcept {
   TableLimits l;

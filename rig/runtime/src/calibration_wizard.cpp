@@ -49,10 +49,6 @@ bool near(const TableAngles& a, const TableAngles& b) {
          std::abs(a.pitch_rad - b.pitch_rad) <= kPositionTolerance_rad;
 }
 
-double travel(const TableAngles& a, const TableAngles& b) {
-  return std::max(std::abs(a.roll_rad - b.roll_rad), std::abs(a.pitch_rad - b.pitch_rad));
-}
-
 double mean_dwell(const CalibrationPlan& plan) {
   double sum = 0.0;
   for (const PlanPosition& p : plan.positions) sum += p.dwell_s;
@@ -294,7 +290,7 @@ struct CalibrationWizard::Machine {
     TableAngles prev{};
     for (int i = 0; i < p.positions; ++i) {
       const PlanPosition& pos = w.plan_.positions[static_cast<std::size_t>(i)];
-      const double move = travel(prev, pos.angles) / speed_rad_s(i) + kMoveOverhead_s;
+      const double move = travel_rad(prev, pos.angles) / speed_rad_s(i) + kMoveOverhead_s;
       const double one = move + settle_estimate_s() + pos.dwell_s;
       total += one;
       prev = pos.angles;
@@ -305,7 +301,7 @@ struct CalibrationWizard::Machine {
       }
       switch (p.state) {
         case WizardState::kMoving:
-          left += travel(from, pos.angles) / speed_rad_s(i) + kMoveOverhead_s + settle_estimate_s() + pos.dwell_s;
+          left += travel_rad(from, pos.angles) / speed_rad_s(i) + kMoveOverhead_s + settle_estimate_s() + pos.dwell_s;
           break;
         case WizardState::kSettling: left += settle_estimate_s() + pos.dwell_s; break;
         case WizardState::kCollecting: left += std::max(0.0, pos.dwell_s - p.collected_s); break;
@@ -387,7 +383,7 @@ struct CalibrationWizard::Machine {
     move_id = s.submit(move_command(target, commanded_speed(index)));
     move_accepted = false;
     TableAngles from = snap.table.have_status ? snap.table.status.actual : TableAngles{};
-    deadline_s = now_s() + travel(from, target) / speed_rad_s(index) + w.options_.move_margin_s;
+    deadline_s = now_s() + travel_rad(from, target) / speed_rad_s(index) + w.options_.move_margin_s;
     pending.clear();
     ++attempt_serial;
     p.state = WizardState::kMoving;

@@ -233,7 +233,7 @@ TableResult TableController::move_and_wait(const TableAngles& target, std::chron
 namespace {
 /// Degrees for a message: the radian value converted back, rounded to 1e-9° so that a limit
 /// written as 30 in the file reads 30, not 29.999999999999996.
-std::string degrees_text(double v_deg) { return estimators::number_text(std::round(v_deg * 1e9) / 1e9); }
+std::string limit_degrees_text(double v_deg) { return estimators::number_text(std::round(v_deg * 1e9) / 1e9); }
 }  // namespace
 
 TableControllerConfig table_controller_config(const RigTable& table) {
@@ -253,8 +253,8 @@ TableResult check_rig_limits(const RigTable& table, const std::string& rig_name,
       return {};
     }
     return {TableError::kOutOfLimits,
-            std::string(which) + " " + degrees_text(v * kRadToDeg) + "° is outside the limits of rig '" + rig_name +
-                "' [" + degrees_text(a.min_rad * kRadToDeg) + "°, " + degrees_text(a.max_rad * kRadToDeg) +
+            std::string(which) + " " + limit_degrees_text(v * kRadToDeg) + "° is outside the limits of rig '" + rig_name +
+                "' [" + limit_degrees_text(a.min_rad * kRadToDeg) + "°, " + limit_degrees_text(a.max_rad * kRadToDeg) +
                 "°] ([table.limits] in the rig file); choose a target inside them"};
   };
   if (TableResult r = axis("roll", lim.roll, target.roll_rad); !r.ok()) {
@@ -264,8 +264,8 @@ TableResult check_rig_limits(const RigTable& table, const std::string& rig_name,
     return r;
   }
   if (!(speed_rad_s > 0.0) || speed_rad_s > lim.max_speed_rad_s + kLimitSlack_rad) {
-    return {TableError::kBadSpeed, "speed " + degrees_text(speed_rad_s * kRadToDeg) + "°/s is outside (0, " +
-                                       degrees_text(lim.max_speed_rad_s * kRadToDeg) + "°/s], the speed limit of rig '" +
+    return {TableError::kBadSpeed, "speed " + limit_degrees_text(speed_rad_s * kRadToDeg) + "°/s is outside (0, " +
+                                       limit_degrees_text(lim.max_speed_rad_s * kRadToDeg) + "°/s], the speed limit of rig '" +
                                        rig_name + "' ([table.limits] max_speed_deg_s); give a lower --speed"};
   }
   return {};

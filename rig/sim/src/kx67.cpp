@@ -6,28 +6,28 @@
 
 namespace redlab::rig {
 namespace {
-constexpr std::string_view kModel = "KX67-041";
+constexpr std::string_view kKx67Model = "KX67-041";
 }  // namespace
 
 AccelUnitSpec kx67_unit_spec(const Kx67Config& c) {
   using detail::require_finite;
   using detail::require_non_negative;
   using detail::require_positive;
-  require_positive(kModel, "scale_factor_A_per_g", c.scale_factor_A_per_g);
-  require_positive(kModel, "sense_resistor_ohm", c.sense_resistor_ohm);
-  require_non_negative(kModel, "scale_factor_limit_rel", c.scale_factor_limit_rel);
-  require_non_negative(kModel, "bias_limit_g", c.bias_limit_g);
-  require_positive(kModel, "range_g", c.range_g);
-  require_non_negative(kModel, "noise_density_g_rtHz", c.noise_density_g_rtHz);
-  require_positive(kModel, "bandwidth_Hz", c.bandwidth_Hz);
-  require_non_negative(kModel, "misalignment_rms_rad", c.misalignment_rms_rad);
-  require_non_negative(kModel, "cross_axis_rms", c.cross_axis_rms);
-  require_finite(kModel, "bias_tc_mean_g_per_degC", c.bias_tc_mean_g_per_degC);
-  require_non_negative(kModel, "bias_tc_rms_g_per_degC", c.bias_tc_rms_g_per_degC);
-  require_finite(kModel, "scale_factor_tc_mean_per_degC", c.scale_factor_tc_mean_per_degC);
-  require_non_negative(kModel, "scale_factor_tc_rms_per_degC", c.scale_factor_tc_rms_per_degC);
-  require_positive(kModel, "output_swing_V", c.output_swing_V);
-  require_finite(kModel, "reference_temperature_degC", c.reference_temperature_degC);
+  require_positive(kKx67Model, "scale_factor_A_per_g", c.scale_factor_A_per_g);
+  require_positive(kKx67Model, "sense_resistor_ohm", c.sense_resistor_ohm);
+  require_non_negative(kKx67Model, "scale_factor_limit_rel", c.scale_factor_limit_rel);
+  require_non_negative(kKx67Model, "bias_limit_g", c.bias_limit_g);
+  require_positive(kKx67Model, "range_g", c.range_g);
+  require_non_negative(kKx67Model, "noise_density_g_rtHz", c.noise_density_g_rtHz);
+  require_positive(kKx67Model, "bandwidth_Hz", c.bandwidth_Hz);
+  require_non_negative(kKx67Model, "misalignment_rms_rad", c.misalignment_rms_rad);
+  require_non_negative(kKx67Model, "cross_axis_rms", c.cross_axis_rms);
+  require_finite(kKx67Model, "bias_tc_mean_g_per_degC", c.bias_tc_mean_g_per_degC);
+  require_non_negative(kKx67Model, "bias_tc_rms_g_per_degC", c.bias_tc_rms_g_per_degC);
+  require_finite(kKx67Model, "scale_factor_tc_mean_per_degC", c.scale_factor_tc_mean_per_degC);
+  require_non_negative(kKx67Model, "scale_factor_tc_rms_per_degC", c.scale_factor_tc_rms_per_degC);
+  require_positive(kKx67Model, "output_swing_V", c.output_swing_V);
+  require_finite(kKx67Model, "reference_temperature_degC", c.reference_temperature_degC);
 
   AccelUnitSpec s;
   s.sensitivity_V_per_g = c.scale_factor_A_per_g * c.sense_resistor_ohm;

@@ -5,6 +5,8 @@
 /// dynamic with a compile-time upper bound (kMaxChannels), so they live on the stack or inline in
 /// their owner and never touch the heap.
 
+#include <limits>
+
 #include <Eigen/Core>
 #include <Eigen/Dense>
 
@@ -18,8 +20,10 @@ inline constexpr double kGravity = 9.80665;
 
 /// Angle conversions.
 inline constexpr double kPi = 3.14159265358979323846;
+inline constexpr double kTwoPi = 2.0 * kPi;
 inline constexpr double kDegToRad = kPi / 180.0;
 inline constexpr double kRadToDeg = 180.0 / kPi;
+inline constexpr double kInf = std::numeric_limits<double>::infinity();
 
 template <int N>
 using Vec = Eigen::Matrix<double, N, 1>;

@@ -78,6 +78,9 @@ CalibrationPlan make_calibration_plan(std::string_view spec, const PlanRig& rig)
 /// within the limits (plan_limit_problems() then names it).
 TableAngles table_angles_for_up_inB(const Vec3& up_inB, const Mat3& R_BtoT, const TableLimits& limits);
 
+/// The travel between two attitudes (rad): the table moves both axes at once, so the larger step.
+double travel_rad(const TableAngles& a, const TableAngles& b) noexcept;
+
 /// The limits within both `a` and `b` (the tighter of each bound and of the speeds).
 TableLimits intersect(const TableLimits& a, const TableLimits& b) noexcept;
 
