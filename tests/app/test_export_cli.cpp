@@ -34,18 +34,11 @@ namespace fs = std::filesystem;
 
 redlab::test::CliResult run(const std::string& args) { return redlab::test::run_cli(REDLAB_BINARY, args); }
 
-fs::path fresh_dir(const std::string& name) {
-  const fs::path d = fs::path(testing::TempDir()) / (name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+using redlab::test::fresh_dir;
 
-std::string q(const fs::path& p) { return "'" + p.string() + "'"; }
+using redlab::test::q;
 
-void expect_has(const std::string& text, const std::string& part) {
-  EXPECT_NE(text.find(part), std::string::npos) << "missing '" << part << "' in:\n" << text;
-}
+using redlab::test::expect_has;
 
 /// The number after `label`, e.g. "sets: 412 (seq …" → 412; −1 when absent.
 long long number_after(const std::string& text, const std::string& label) {

@@ -42,14 +42,7 @@ using redlab::estimators::stats::chi2_threshold;
 
 redlab::test::CliResult run(const std::string& args) { return redlab::test::run_cli(REDLAB_BINARY, args); }
 
-/// A new folder of this process: ctest runs each test in a process of its own, two at a time,
-/// and two tests sharing one folder would remove each other's files.
-fs::path fresh_dir(const std::string& name) {
-  const fs::path d = fs::path(testing::TempDir()) / (name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+using redlab::test::fresh_dir;
 
 constexpr double kRate_Hz = 500.0;
 constexpr double kSeconds = 20.0;

@@ -32,18 +32,11 @@ using redlab::test::screen_text;
 
 redlab::test::CliResult run(const std::string& args) { return redlab::test::run_cli(REDLAB_BINARY, args); }
 
-std::string q(const fs::path& p) { return "'" + p.string() + "'"; }
+using redlab::test::q;
 
-void expect_has(const std::string& text, const std::string& part) {
-  EXPECT_NE(text.find(part), std::string::npos) << "missing '" << part << "' in:\n" << text;
-}
+using redlab::test::expect_has;
 
-fs::path fresh_dir(const std::string& name) {
-  const fs::path d = fs::path(testing::TempDir()) / (name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+using redlab::test::fresh_dir;
 
 /// One recording for the whole file: 2.5 s of the simulated rig at 500 Hz, a 1 m/s² bias step on
 /// S2 at 1 s.

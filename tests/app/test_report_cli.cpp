@@ -30,14 +30,9 @@ namespace test = redlab::test;
 
 test::CliResult run(const std::string& args) { return test::run_cli(REDLAB_BINARY, args); }
 
-fs::path fresh_dir(const std::string& name) {
-  const fs::path d = fs::path(testing::TempDir()) / (name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+using redlab::test::fresh_dir;
 
-std::string q(const fs::path& p) { return "'" + p.string() + "'"; }
+using redlab::test::q;
 
 std::string slurp(const fs::path& p) {
   std::ifstream in(p, std::ios::binary);
@@ -53,9 +48,7 @@ std::vector<std::string> lines_of(const fs::path& p) {
   return out;
 }
 
-void expect_has(const std::string& text, const std::string& part) {
-  EXPECT_NE(text.find(part), std::string::npos) << "missing '" << part << "' in:\n" << text;
-}
+using redlab::test::expect_has;
 
 /// Three attitudes of 1.5 s at 250 Hz.
 test::SyntheticProgram three_positions() {

@@ -42,14 +42,9 @@ constexpr std::size_t kPositions = 3;
 
 test::CliResult run(const std::string& args) { return test::run_cli(REDLAB_BINARY, args); }
 
-fs::path fresh_dir(const std::string& name) {
-  const fs::path d = fs::path(testing::TempDir()) / (name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+using redlab::test::fresh_dir;
 
-std::string q(const fs::path& p) { return "'" + p.string() + "'"; }
+using redlab::test::q;
 
 std::string slurp(const fs::path& p) {
   std::ifstream in(p, std::ios::binary);
@@ -84,9 +79,7 @@ std::size_t column(const std::string& header, const std::string& name) {
   return 0;
 }
 
-void expect_has(const std::string& text, const std::string& part) {
-  EXPECT_NE(text.find(part), std::string::npos) << "missing '" << part << "' in:\n" << text;
-}
+using redlab::test::expect_has;
 
 /// The Markdown headings ("## …", "### …") of a report, in order.
 std::vector<std::string> headings(const std::string& md) {

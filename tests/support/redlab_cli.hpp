@@ -6,6 +6,7 @@
 
 #include <array>
 #include <cstdio>
+#include <filesystem>
 #include <string>
 
 #include <gtest/gtest.h>
@@ -17,6 +18,23 @@ struct CliResult {
   std::string out;    ///< stdout
   std::string err;    ///< stderr
 };
+
+/// A new, empty folder for one test: NAME_PID under GTest's temporary directory (the process id,
+/// so that the same test run twice at once does not share it).
+inline std::filesystem::path fresh_dir(const std::string& name) {
+  const std::filesystem::path d = std::filesystem::path(testing::TempDir()) / (name + "_" + std::to_string(::getpid()));
+  std::filesystem::remove_all(d);
+  std::filesystem::create_directories(d);
+  return d;
+}
+
+/// `p` in single quotes, for a command line.
+inline std::string q(const std::filesystem::path& p) { return "'" + p.string() + "'"; }
+
+/// Fails the test, showing `text`, unless `part` is in it.
+inline void expect_has(const std::string& text, const std::string& part) {
+  EXPECT_NE(text.find(part), std::string::npos) << "missing '" << part << "' in:\n" << text;
+}
 
 inline std::string read_stream(std::FILE* f) {
   std::string text;
