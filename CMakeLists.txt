@@ -30,16 +30,17 @@ if(REDLAB_TSAN)
   include(cmake/RedlabThreadSanitizer.cmake)
 endif()
 
-# libFuzzer targets under tests/fuzz (scripts/run-fuzz). Needs clang; instruments every library
-# for coverage, with ASan and UBSan, so configure it in its own build directory (build-fuzz/).
+# libFuzzer targets under tests/fuzz (scripts/run-fuzz). Needs clang. With ASan and UBSan on
+# everything; the coverage that guides the fuzzer only where the fuzz targets' inputs go (the
+# libraries listed after add_subdirectory below, and the targets themselves), since compiling every
+# test with it would cost the sanitizer build time for nothing.
 option(REDLAB_FUZZ "Build the libFuzzer targets under tests/fuzz (clang only)" OFF)
 if(REDLAB_FUZZ)
   if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
     message(FATAL_ERROR "REDLAB_FUZZ needs clang (libFuzzer); configure with CC=clang-14 CXX=clang++-14, "
                         "or run scripts/run-fuzz")
   endif()
-  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
-                      -fno-sanitize-recover=undefined)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
@@ -64,6 +65,18 @@ add_subdirectory(daq)
 add_subdirectory(rig)
 add_subdirectory(gui)
 add_subdirectory(app)
+
+# ThreadSanitizer: not in the estimators library (cmake/RedlabThreadSanitizer.cmake says why).
+if(REDLAB_TSAN)
+  target_compile_options(redlab_estimators PRIVATE -fno-sanitize=thread)
+endif()
+
+# The fuzz targets' inputs are decoded and parsed in these (tests/fuzz): coverage for libFuzzer.
+if(REDLAB_FUZZ)
+  foreach(fuzzed redlab_daq redlab_estimators redlab_rig_config redlab_rig_sim)
+    target_compile_options(${fuzzed} PRIVATE -fsanitize=fuzzer-no-link)
+  endforeach()
+endif()
 
 if(REDLAB_BUILD_TESTS)
   enable_testing()

@@ -1,10 +1,11 @@
-# libFuzzer targets (clang only; configured by REDLAB_FUZZ in the top-level build, which also
-# instruments every library with -fsanitize=fuzzer-no-link,address,undefined). scripts/run-fuzz
+# libFuzzer targets (clang only; configured by REDLAB_FUZZ in the top-level build, which builds
+# everything with ASan and UBSan, and the libraries the inputs reach with fuzzer coverage). scripts/run-fuzz
 # configures build-fuzz/, builds these and runs each on a copy of its seed corpus.
 function(redlab_add_fuzz_target name)
   cmake_parse_arguments(F "" "" "LIBS" ${ARGN})
   add_executable(${name} ${name}.cpp)
   target_link_libraries(${name} PRIVATE ${F_LIBS})
+  target_compile_options(${name} PRIVATE -fsanitize=fuzzer-no-link)
   target_link_options(${name} PRIVATE -fsanitize=fuzzer)
   redlab_set_warnings(${name})
 endfunction()
