@@ -66,11 +66,6 @@ add_subdirectory(rig)
 add_subdirectory(gui)
 add_subdirectory(app)
 
-# ThreadSanitizer: not in the estimators library (cmake/RedlabThreadSanitizer.cmake says why).
-if(REDLAB_TSAN)
-  target_compile_options(redlab_estimators PRIVATE -fno-sanitize=thread)
-endif()
-
 # The fuzz targets' inputs are decoded and parsed in these (tests/fuzz): coverage for libFuzzer.
 if(REDLAB_FUZZ)
   foreach(fuzzed redlab_daq redlab_estimators redlab_rig_config redlab_rig_sim)

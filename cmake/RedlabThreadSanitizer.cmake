@@ -9,10 +9,6 @@ if(REDLAB_SANITIZE OR REDLAB_FUZZ)
                       "and AddressSanitizer cannot share a binary); use its own build directory")
 endif()
 add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
-# The estimators library is pure math: it starts no thread and shares nothing (DESIGN.md), and its
-# callers' accesses to what it is handed are instrumented in rig/runtime. It is compiled without
-# the instrumentation (the top-level CMakeLists.txt), which spares the TSan build instrumenting
-# its Eigen code, the heaviest there is to compile.
 
 # The runtime is linked by hand, without its C++ part: tests/support/alloc_counter.cpp replaces
 # the global operator new/delete, and clang 14's libclang_rt.tsan_cxx defines them as strong
