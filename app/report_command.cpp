@@ -15,6 +15,7 @@
 #include "command_errors.hpp"
 #include "commands.hpp"
 #include "redlab/rig/session_report.hpp"
+#include "report/report_files.hpp"
 #include "report/session_report_writer.hpp"
 #include "run/terminal.hpp"
 
@@ -28,17 +29,6 @@ struct ReportArgs {
   std::string out;
   bool force{false};
 };
-
-/// A command-line argument in single quotes when it needs them.
-std::string report_quoted(const std::string& s) {
-  if (!s.empty() && s.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-/+=:,") ==
-                        std::string::npos) {
-    return s;
-  }
-  std::string out = "'";
-  for (const char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return out + "'";
-}
 
 /// Refuses an --out that exists and is not an empty directory (unless --force, for a directory).
 void check_report_out(const ReportArgs& a) {
@@ -79,7 +69,7 @@ ExitCode report(const ReportArgs& a) {
   if (r.positions.empty()) std::printf("the table was never at rest: there is no truth to compare against\n");
   if (!r.run.failure.empty()) std::printf("the replay stopped early: %s\n", r.run.failure.c_str());
   const std::string command =
-      fmt::format("redlab report {} --out {}{}", report_quoted(a.file), report_quoted(a.out), a.force ? " --force" : "");
+      fmt::format("redlab report {} --out {}{}", shell_quoted(a.file), shell_quoted(a.out), a.force ? " --force" : "");
   const std::vector<fs::path> files = write_session_report(r, command, a.out);
   std::printf("wrote:\n");
   for (const fs::path& f : files) std::printf("  %s\n", f.string().c_str());

@@ -18,6 +18,7 @@
 
 #include "command_errors.hpp"
 #include "commands.hpp"
+#include "report/report_files.hpp"
 #include "redlab/estimators/study.hpp"
 #include "redlab/estimators/study_claims.hpp"
 #include "redlab/rig/session_replay.hpp"
@@ -85,17 +86,6 @@ void study_check_out_dir(const std::filesystem::path& dir) {
                                                  "directory you can write to (nothing was computed)",
                                                  dir.string()));
   }
-}
-
-/// A command-line argument in single quotes when it needs them.
-std::string study_quoted(const std::string& s) {
-  if (!s.empty() && s.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-/+=:,") ==
-                        std::string::npos) {
-    return s;
-  }
-  std::string out = "'";
-  for (const char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return out + "'";
 }
 
 /// The options that belong to a simulated study or to --session only, given with the other.
@@ -187,11 +177,11 @@ ExitCode study_session(const StudyArgs& a) {
   StudyProvenance prov;
   prov.source = "recorded session " + a.session;
   prov.header = version_and_seed(report.metadata.seed);
-  prov.command = fmt::format("redlab study --session {} --out {}{}{}{}{}", study_quoted(a.session),
-                             study_quoted(a.out), a.force ? " --force" : "",
-                             a.cal.empty() ? "" : " --cal " + study_quoted(a.cal),
+  prov.command = fmt::format("redlab study --session {} --out {}{}{}{}{}", shell_quoted(a.session),
+                             shell_quoted(a.out), a.force ? " --force" : "",
+                             a.cal.empty() ? "" : " --cal " + shell_quoted(a.cal),
                              a.p_fa ? fmt::format(" --p-fa {}", *a.p_fa) : std::string(),
-                             a.block.empty() ? "" : " --block " + study_quoted(a.block));
+                             a.block.empty() ? "" : " --block " + shell_quoted(a.block));
   prov.threads = 1;
   prov.elapsed_s = report.run.wall_s;
   const auto files = write_session_study_report(report, study, prov, a.out);

@@ -25,6 +25,9 @@ std::string csv_number(double x);
 /// A CSV text cell, quoted when it holds a comma, a quote or a newline.
 std::string csv_field(const std::string& s);
 
+/// A command-line argument in single quotes when it needs them, for the "reproduce with" lines.
+std::string shell_quoted(const std::string& s);
+
 /// Creates `dir` (and its parents) when missing. Throws std::runtime_error naming it when it
 /// cannot be made or a file of that name is in the way.
 void make_report_dir(const std::filesystem::path& dir);
