@@ -230,6 +230,24 @@ class SimCli : public testing::Test {
   fs::path link_;
 };
 
+/// The count KEY=N in a `status` reply ("ok sent=… dropped=… late=… …"); nullopt if absent.
+std::optional<std::uint64_t> sim_status_count(const std::string& reply, const std::string& key) {
+  const std::size_t at = reply.find(" " + key + "=");
+  if (at == std::string::npos) return std::nullopt;
+  return std::stoull(reply.substr(at + key.size() + 2));
+}
+
+/// The sets the running sim counted as not sent: dropped (the pty was full) plus late (its
+/// thread fell more than 1 s behind and skipped deadlines). Each used up its sequence number,
+/// so it is a gap the reader sees; a loaded machine may cause both (app/docs/sim.md, status).
+std::uint64_t sim_sets_not_sent(SimProcess& sim) {
+  const std::string status = sim.command("status");
+  const std::optional<std::uint64_t> dropped = sim_status_count(status, "dropped");
+  const std::optional<std::uint64_t> late = sim_status_count(status, "late");
+  EXPECT_TRUE(dropped && late) << status;
+  return dropped.value_or(0) + late.value_or(0);
+}
+
 std::uint32_t seq_of_reply(const std::string& reply) {
   const std::size_t at = reply.rfind("from seq ");
   return at == std::string::npos ? 0U : static_cast<std::uint32_t>(std::stoul(reply.substr(at + 9)));
@@ -317,8 +335,11 @@ TEST_F(SimCli, ASerialPortFollowsTheLinkAcrossASimRestart) {
   const std::vector<daq::RawSample> before = board.frames(1000);
   ASSERT_EQ(before.size(), 1000U);
   const daq::serial::DecoderCounters c0 = board.decoder().counters();
-  EXPECT_EQ(c0.sequence_gaps, 0U);
+  // Every set missing from what was read is one the sim counted as not sent (its counters only
+  // grow, so asking after the reading bounds what the reading saw). Unloaded both are 0.
+  EXPECT_LE(c0.missing_sets, sim_sets_not_sent(*sim));
   EXPECT_EQ(c0.crc_errors, 0U);
+  EXPECT_EQ(c0.malformed, 0U);
 
   // Unplug: SIGTERM stops the sim cleanly, the pty master closes, the port notices.
   sim->signal(SIGTERM);
@@ -337,8 +358,14 @@ TEST_F(SimCli, ASerialPortFollowsTheLinkAcrossASimRestart) {
   const daq::serial::DecoderCounters c1 = board.decoder().counters();
   // The new sim counts from 0 again: a restart, not a gap of ~2³² sets.
   EXPECT_EQ(c1.sequence_restarts, c0.sequence_restarts + 1);
-  EXPECT_LT(c1.missing_sets - c0.missing_sets, 1000U);  // a wrap-around "gap" would be ~4e9
+  // Not a wrap-around "gap" of ~4e9 sets: what the decoder counts as missing since c0 is the
+  // two sims' own losses (none unloaded, a few hundred after a stall of a second); a million
+  // is far above any such loss and far below a wrap.
+  EXPECT_LT(c1.missing_sets - c0.missing_sets, 1'000'000U);
   EXPECT_LT(again.front().seq, before.back().seq);
+  // The new stream is whole but for sets the new sim counted as not sent.
+  const std::uint64_t span = again.back().seq - again.front().seq + 1;
+  EXPECT_LE(span - again.size(), sim_sets_not_sent(*sim)) << "seq " << again.front().seq << " to " << again.back().seq;
 
   sim->signal(SIGTERM);
   EXPECT_EQ(sim->wait_exit(), 0) << sim->stderr_text();

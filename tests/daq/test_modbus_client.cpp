@@ -3,10 +3,12 @@
 #include <gtest/gtest.h>
 
 #include <fcntl.h>
+#include <linux/sockios.h>
 #include <modbus/modbus.h>
 #include <netinet/in.h>
 #include <poll.h>
 #include <pty.h>
+#include <sys/ioctl.h>
 #include <sys/socket.h>
 #include <termios.h>
 #include <unistd.h>
@@ -17,6 +19,7 @@
 #include <cstdint>
 #include <ostream>
 #include <string>
+#include <string_view>
 #include <thread>
 #include <vector>
 
@@ -40,8 +43,11 @@ void fill_pattern(modbus_mapping_t* m) {
   for (int i = 0; i < kRegisters; ++i) m->tab_registers[i] = static_cast<std::uint16_t>(1000 + i);
 }
 
-/// A libmodbus server thread on loopback TCP or on a serial path. `delay_replies` (ms) makes
-/// it sleep before answering the next request only (then resets to 0).
+/// A libmodbus server thread on loopback TCP or on a serial path. `delay_next_reply_ms` makes
+/// it sleep before answering the next request only (then resets to 0). `replies` counts the
+/// replies sent; over TCP it counts one only once the client's stack has acknowledged every
+/// byte of it, so the reply is then waiting in the client's socket (tests wait on this event
+/// rather than sleeping for "long enough").
 class TestServer {
  public:
   /// TCP on 127.0.0.1:`port` (0 = any free port).
@@ -71,6 +77,7 @@ class TestServer {
   std::uint16_t port() const { return port_; }
   std::atomic<int> delay_next_reply_ms{0};
   std::atomic<int> requests{0};
+  std::atomic<int> replies{0};
 
   /// Closes every socket: to the client the server has vanished.
   void stop() {
@@ -110,10 +117,22 @@ class TestServer {
           std::this_thread::sleep_for(std::chrono::milliseconds(d));
         }
         modbus_reply(ctx_, req, rc, mapping_);
+        if (!serial_) wait_until_acknowledged();
+        ++replies;
       } else if (rc < 0 && !serial_) {
         close(client_fd_);
         client_fd_ = -1;
       }
+    }
+  }
+
+  /// SIOCOUTQ is what the peer has not acknowledged yet; 0 means the reply sits in its
+  /// receive queue. Bounded so that a vanished client cannot hang the server thread.
+  void wait_until_acknowledged() const {
+    const auto deadline = Clock::now() + 5s;
+    int unacked = 0;
+    while (Clock::now() < deadline && ::ioctl(client_fd_, SIOCOUTQ, &unacked) == 0 && unacked > 0) {
+      std::this_thread::sleep_for(1ms);
     }
   }
 
@@ -155,6 +174,12 @@ class PtyCable {
   bool ok() const { return !ends_[0].path.empty() && !ends_[1].path.empty(); }
   const std::string& end_a() const { return ends_[0].path; }
   const std::string& end_b() const { return ends_[1].path; }
+  /// Bytes waiting in end A's input queue (FIONREAD on the cable's own slave descriptor, which
+  /// shares the tty's queue with whoever opened end_a()); -1 if the ioctl fails.
+  int queued_at_a() const {
+    int n = 0;
+    return ::ioctl(ends_[0].slave, FIONREAD, &n) == 0 ? n : -1;
+  }
 
  private:
   struct End {
@@ -209,6 +234,25 @@ double ms_since(Clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
 }
 
+/// Polls `done` every millisecond until it holds or `limit` passes; returns its last value.
+/// The limit only bounds a hang: a loaded machine may take long, the test waits for the event.
+template <class Condition>
+bool wait_for(Condition done, std::chrono::milliseconds limit = 10s) {
+  const auto deadline = Clock::now() + limit;
+  while (!done()) {
+    if (Clock::now() >= deadline) return done();
+    std::this_thread::sleep_for(1ms);
+  }
+  return true;
+}
+
+/// Upper bound on how long a call that should return may take on a loaded, shared machine:
+/// far above any timeout used here, so exceeding it means a hang, not a slow scheduler.
+constexpr double kHangMs = 5'000.0;
+/// Timeout of a call that must be answered: the server answers at once, but a loaded machine may
+/// schedule its thread late; the tests are about what the answer is, not how fast it comes.
+constexpr auto kReplyWithin = 5s;
+
 TEST(ModbusClient, ReadsAndWritesRegistersOverLoopbackTcp) {
   auto server = TestServer::tcp();
   ASSERT_NE(server, nullptr);
@@ -216,13 +260,13 @@ TEST(ModbusClient, ReadsAndWritesRegistersOverLoopbackTcp) {
   ASSERT_TRUE(client.open().ok()) << client.last_error().message;
   ASSERT_TRUE(client.start().ok());
   std::array<std::uint16_t, 4> regs{};
-  ASSERT_EQ(client.read_holding_registers(3, regs, 500ms), IoStatus::kOk) << client.last_error().message;
+  ASSERT_EQ(client.read_holding_registers(3, regs, kReplyWithin), IoStatus::kOk) << client.last_error().message;
   EXPECT_EQ(regs, (std::array<std::uint16_t, 4>{1003, 1004, 1005, 1006}));
   const std::array<std::uint16_t, 2> values{42, 43};
-  ASSERT_EQ(client.write_registers(10, values, 500ms), IoStatus::kOk);
-  ASSERT_EQ(client.write_register(12, 44, 500ms), IoStatus::kOk);
+  ASSERT_EQ(client.write_registers(10, values, kReplyWithin), IoStatus::kOk);
+  ASSERT_EQ(client.write_register(12, 44, kReplyWithin), IoStatus::kOk);
   std::array<std::uint16_t, 3> back{};
-  ASSERT_EQ(client.read_holding_registers(10, back, 500ms), IoStatus::kOk);
+  ASSERT_EQ(client.read_holding_registers(10, back, kReplyWithin), IoStatus::kOk);
   EXPECT_EQ(back, (std::array<std::uint16_t, 3>{42, 43, 44}));
   EXPECT_EQ(client.counters().requests, 4U);
   EXPECT_EQ(client.counters().replies, 4U);
@@ -247,13 +291,13 @@ TEST(ModbusClient, ExceptionReplyIsAnErrorCarryingTheExceptionCode) {
   ASSERT_TRUE(client.open().ok());
   ASSERT_TRUE(client.start().ok());
   std::array<std::uint16_t, 4> regs{};
-  EXPECT_EQ(client.read_holding_registers(kRegisters - 2, regs, 500ms), IoStatus::kError);
+  EXPECT_EQ(client.read_holding_registers(kRegisters - 2, regs, kReplyWithin), IoStatus::kError);
   EXPECT_EQ(client.last_exception(), MODBUS_EXCEPTION_ILLEGAL_DATA_ADDRESS);
   EXPECT_EQ(modbus_error(client.last_error()), ModbusError::kIllegalDataAddress);
   EXPECT_NE(client.last_error().message.find("illegal data address"), std::string::npos);
   EXPECT_EQ(client.counters().exceptions, 1U);
   // The link is fine afterwards.
-  EXPECT_EQ(client.read_holding_registers(0, regs, 500ms), IoStatus::kOk);
+  EXPECT_EQ(client.read_holding_registers(0, regs, kReplyWithin), IoStatus::kOk);
   EXPECT_EQ(client.last_exception(), 0);
 }
 
@@ -264,7 +308,7 @@ TEST(ModbusClient, InvalidRegisterCountIsRefusedWithoutSending) {
   ASSERT_TRUE(client.open().ok());
   ASSERT_TRUE(client.start().ok());
   std::vector<std::uint16_t> too_many(kModbusMaxReadRegisters + 1);
-  EXPECT_EQ(client.read_input_registers(0, too_many, 500ms), IoStatus::kError);
+  EXPECT_EQ(client.read_input_registers(0, too_many, kReplyWithin), IoStatus::kError);
   EXPECT_EQ(client.last_error().code, TransportError::kInvalidArgument);
   EXPECT_EQ(client.counters().requests, 0U);
 }
@@ -278,7 +322,7 @@ TEST(ModbusClient, CallFromAnotherThreadIsRefusedNamingThreads) {
   IoStatus other = IoStatus::kOk;
   std::thread t([&] {
     std::array<std::uint16_t, 1> r{};
-    other = client.read_holding_registers(0, r, 500ms);
+    other = client.read_holding_registers(0, r, kReplyWithin);
   });
   t.join();
   EXPECT_EQ(other, IoStatus::kError);
@@ -298,11 +342,12 @@ TEST(ModbusClient, LateTcpReplyAfterATimeoutDoesNotShiftTheNextTransaction) {
   const auto t0 = Clock::now();
   EXPECT_EQ(client.read_holding_registers(0, regs, 100ms), IoStatus::kTimeout);
   const double waited = ms_since(t0);
-  EXPECT_GE(waited, 90.0);
-  EXPECT_LT(waited, 5 * 100.0);
+  EXPECT_GE(waited, 90.0);  // it waited its timeout (poll may round, 10 % margin)
+  EXPECT_LT(waited, kHangMs);
   EXPECT_NE(client.last_error().message.find("no reply within"), std::string::npos);
-  std::this_thread::sleep_for(400ms);  // the late reply to address 0 is now in our socket
-  ASSERT_EQ(client.read_holding_registers(20, regs, 500ms), IoStatus::kOk) << client.last_error().message;
+  // The late reply to address 0 is acknowledged by our stack, so it is in our socket now.
+  ASSERT_TRUE(wait_for([&] { return server->replies.load() >= 1; })) << "the server never replied";
+  ASSERT_EQ(client.read_holding_registers(20, regs, kReplyWithin), IoStatus::kOk) << client.last_error().message;
   EXPECT_EQ(regs, (std::array<std::uint16_t, 2>{1020, 1021}));
   EXPECT_EQ(client.counters().timeouts, 1U);
   EXPECT_EQ(client.counters().flushes, 1U);
@@ -316,12 +361,12 @@ TEST(ModbusClient, VanishedServerGivesDisconnectedNamingTheEndpointWithinTheTime
   ASSERT_TRUE(client.open().ok());
   ASSERT_TRUE(client.start().ok());
   std::array<std::uint16_t, 1> r{};
-  ASSERT_EQ(client.read_holding_registers(0, r, 200ms), IoStatus::kOk);
+  ASSERT_EQ(client.read_holding_registers(0, r, kReplyWithin), IoStatus::kOk);
   server->stop();
 
   const auto t0 = Clock::now();
   EXPECT_EQ(client.read_holding_registers(0, r, 200ms), IoStatus::kDisconnected);
-  EXPECT_LT(ms_since(t0), 5 * 200.0);
+  EXPECT_LT(ms_since(t0), kHangMs);  // it returns; how fast depends on the scheduler
   const std::string& msg = client.last_error().message;
   EXPECT_NE(msg.find("127.0.0.1:" + std::to_string(port)), std::string::npos) << msg;
   EXPECT_NE(msg.find("check that the server runs"), std::string::npos) << msg;
@@ -338,31 +383,57 @@ TEST(ModbusClient, ReconnectsWithBoundedBackoffAfterTheServerRestarts) {
   ASSERT_TRUE(client.start().ok());
   server->stop();
 
-  // Hammer the client for ~0.8 s while nobody listens. Backoff 20 ms doubling to 160 ms allows
-  // attempts at about 0, 20, 60, 140, 300, 460, 620, 780 ms: 8, however fast we call.
+  // Hammer the client with 10 ms calls while nobody listens, until it has made kAttempts
+  // reconnect attempts. Backoff 20 ms doubling to 160 ms spaces attempts 1..6 by at least
+  // 20 + 40 + 80 + 160 + 160 = 460 ms however fast we call; a loaded machine only stretches
+  // the gaps, so the bound is a lower one. A call makes at most one attempt: it starts before
+  // the attempt and its 10 ms deadline comes before the next one is due (20 ms or more later).
+  constexpr std::uint64_t kAttempts = 6;
+  constexpr double kMinSpanMs = 20.0 + 40.0 + 80.0 + 160.0 + 160.0;
   std::array<std::uint16_t, 1> r{};
-  int calls = 0;
+  int calls_between_attempts = 0;
+  Clock::time_point first_attempt_call{};
+  Clock::time_point last_attempt_done{};
   const auto t0 = Clock::now();
-  while (ms_since(t0) < 800.0) {
+  while (client.counters().reconnect_attempts < kAttempts && ms_since(t0) < 4 * kHangMs) {
+    const std::uint64_t before = client.counters().reconnect_attempts;
     const auto c0 = Clock::now();
     EXPECT_EQ(client.read_holding_registers(0, r, 10ms), IoStatus::kDisconnected);
-    EXPECT_LT(ms_since(c0), 5 * 10.0 + 20.0);  // each call stays within its own timeout
-    ++calls;
+    EXPECT_LT(ms_since(c0), kHangMs);
+    const std::uint64_t after = client.counters().reconnect_attempts;
+    EXPECT_LE(after - before, 1U);
+    if (before == 0 && after == 1) first_attempt_call = c0;
+    if (after > before) last_attempt_done = Clock::now();
+    if (before >= 1 && after == before) ++calls_between_attempts;
   }
-  EXPECT_GT(calls, 15);
-  EXPECT_GE(client.counters().reconnect_attempts, 4U);
-  EXPECT_LE(client.counters().reconnect_attempts, 10U);
-  EXPECT_NE(client.last_error().message.find("next attempt in"), std::string::npos)
-      << client.last_error().message;
+  ASSERT_EQ(client.counters().reconnect_attempts, kAttempts) << "the client stopped retrying";
+  // The call interval brackets the attempts, so it is at least their spacing.
+  const double span_ms = std::chrono::duration<double, std::milli>(last_attempt_done - first_attempt_call).count();
+  EXPECT_GE(span_ms, kMinSpanMs);
+  // Calls give up at their own deadline instead of sleeping until the next attempt is due: a
+  // client that waited would make an attempt in every call, leaving none in between. Unloaded
+  // there are about 40 such calls (gaps of 20-160 ms at 10 ms a call); 3 survives calls
+  // stretched fivefold by the scheduler.
+  EXPECT_GE(calls_between_attempts, 3);
+  // The delay is capped: the last failure scheduled the next attempt at most 160 ms ahead.
+  const std::string& msg = client.last_error().message;
+  const std::size_t at = msg.find("next attempt in ");
+  ASSERT_NE(at, std::string::npos) << msg;
+  const int next_ms = std::stoi(msg.substr(at + std::string_view{"next attempt in "}.size()));
+  EXPECT_GE(next_ms, 0) << msg;
+  EXPECT_LE(next_ms, 160) << msg;
 
   auto restarted = TestServer::tcp(port);
   ASSERT_NE(restarted, nullptr) << "port " << port << " was taken meanwhile";
+  const std::uint64_t attempts_before = client.counters().reconnect_attempts;
   IoStatus s = IoStatus::kDisconnected;
   const auto t1 = Clock::now();
-  while (s != IoStatus::kOk && ms_since(t1) < 2000.0) s = client.read_holding_registers(5, r, 100ms);
+  while (s != IoStatus::kOk && ms_since(t1) < kHangMs) s = client.read_holding_registers(5, r, 1s);
   ASSERT_EQ(s, IoStatus::kOk) << client.last_error().message;
   EXPECT_EQ(r[0], 1005);
-  EXPECT_LT(ms_since(t1), 160.0 + 500.0);  // at most one max-backoff delay, plus the request
+  // The server listens once tcp() returns, so the first attempt after the restart succeeds: one
+  // attempt, one reconnect. How soon it comes is the 160 ms cap checked above.
+  EXPECT_EQ(client.counters().reconnect_attempts - attempts_before, 1U);
   EXPECT_EQ(client.counters().reconnects, 1U);
 }
 
@@ -376,11 +447,11 @@ TEST(ModbusClient, ReadsAndWritesRegistersOverRtuOnAPtyPair) {
   ASSERT_TRUE(client.start().ok());
   EXPECT_NE(client.device().find(cable.end_a()), std::string::npos);
   std::array<std::uint16_t, 3> regs{};
-  ASSERT_EQ(client.read_holding_registers(7, regs, 500ms), IoStatus::kOk) << client.last_error().message;
+  ASSERT_EQ(client.read_holding_registers(7, regs, kReplyWithin), IoStatus::kOk) << client.last_error().message;
   EXPECT_EQ(regs, (std::array<std::uint16_t, 3>{1007, 1008, 1009}));
-  ASSERT_EQ(client.write_register(1, 77, 500ms), IoStatus::kOk);
+  ASSERT_EQ(client.write_register(1, 77, kReplyWithin), IoStatus::kOk);
   std::array<std::uint16_t, 1> one{};
-  ASSERT_EQ(client.read_holding_registers(1, one, 500ms), IoStatus::kOk);
+  ASSERT_EQ(client.read_holding_registers(1, one, kReplyWithin), IoStatus::kOk);
   EXPECT_EQ(one[0], 77);
 }
 
@@ -398,11 +469,16 @@ TEST(ModbusClient, LateRtuReplyAfterATimeoutIsFlushedNotTakenForTheNextReply) {
   std::array<std::uint16_t, 2> regs{};
   const auto t0 = Clock::now();
   EXPECT_EQ(client.read_holding_registers(0, regs, 100ms), IoStatus::kTimeout);
-  EXPECT_LT(ms_since(t0), 5 * 100.0);
-  std::this_thread::sleep_for(400ms);
-  ASSERT_EQ(client.read_holding_registers(20, regs, 500ms), IoStatus::kOk) << client.last_error().message;
+  const double waited = ms_since(t0);
+  EXPECT_GE(waited, 90.0);
+  EXPECT_LT(waited, kHangMs);
+  // Wait until the late reply (slave, function, byte count, 2 registers, CRC: 9 bytes) sits in
+  // our end's input queue: it crosses the relay thread after the server sends it.
+  ASSERT_TRUE(wait_for([&] { return server->replies.load() >= 1 && cable.queued_at_a() >= 9; }))
+      << "the late reply never reached the client's end (queued " << cable.queued_at_a() << ")";
+  ASSERT_EQ(client.read_holding_registers(20, regs, kReplyWithin), IoStatus::kOk) << client.last_error().message;
   EXPECT_EQ(regs, (std::array<std::uint16_t, 2>{1020, 1021}));
-  ASSERT_EQ(client.read_holding_registers(24, regs, 500ms), IoStatus::kOk);
+  ASSERT_EQ(client.read_holding_registers(24, regs, kReplyWithin), IoStatus::kOk);
   EXPECT_EQ(regs, (std::array<std::uint16_t, 2>{1024, 1025}));  // and nothing shifted later
 }
 

@@ -5,6 +5,7 @@
 #include <fcntl.h>
 #include <poll.h>
 #include <pty.h>
+#include <sys/ioctl.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <termios.h>
@@ -215,7 +216,17 @@ TEST_F(SerialPortTest, StartDiscardsInputThatQueuedWhileOpen) {
   SerialPort port({.path = link_.string()});
   ASSERT_TRUE(port.open().ok()) << port.last_error().message;
   dev.send({1, 2, 3});
-  ::usleep(20'000);  // let the line discipline take the bytes (20 ms)
+  // Wait until the line discipline holds the three bytes: FIONREAD on the test's own slave
+  // descriptor counts the tty's input queue, which the transport's descriptor shares. A fixed
+  // sleep raced a loaded machine; the deadline only bounds a hang.
+  int queued = 0;
+  const auto deadline = Clock::now() + 5s;
+  while (Clock::now() < deadline) {
+    ASSERT_EQ(::ioctl(dev.slave(), FIONREAD, &queued), 0) << "FIONREAD: errno " << errno;
+    if (queued >= 3) break;
+    ::usleep(1'000);
+  }
+  ASSERT_EQ(queued, 3) << "the bytes sent before start() never reached the slave's input queue";
   ASSERT_TRUE(port.start().ok());
   dev.send({9});
   EXPECT_EQ(read_all(port, 1), std::vector<std::uint8_t>{9});

@@ -51,10 +51,84 @@ TEST(AnalysisN4Octa, EachComponentIs0375DWithAllWorking) {
   EXPECT_NEAR(acc.covariance->trace_D, 1.125, kExact);
 }
 
-// Computed: with any one sensor failed the trace is 1.575 D, so the MEAN component variance is
-// 0.525 D as the brief says; the components themselves are 0.525 ∓ 3√3/80 = 0.4600 / 0.5900 D
-// (x, y in some order)
-// and z = 0.525 D. So "about 0.525 D" is the mean (and z), with a ±0.065 D spread in x, y.
+// The n4-octa figures in closed form (P = (NᵀN)⁻¹ in units of D = σ²). Sensor k's two axes n_k,
+// m_k are orthonormal (the face normal and a direction in the face), so their share of NᵀN is
+// n nᵀ + m mᵀ = I − u_k u_kᵀ with u_k = n_k × m_k. From the construction (presets.cpp, octa():
+// normal at polar θ, cos θ = 1/√3, azimuth φ_k = 45° + 90°k; second axis cos α·e_edge +
+// sin α·e_up, and n × e_edge = e_up, n × e_up = −e_edge):
+//   u(φ) = cos α·e_up − sin α·e_edge = (1/√2)(sin φ − a cos φ, −cos φ − a sin φ, b) at α = 45°,
+// with a = cos θ = 1/√3, b = sin θ = √(2/3). Then
+//   u(φ)·u(ψ) = ½[(1 + a²) cos(φ − ψ) + b²] = ⅔ cos(φ − ψ) + ⅓,
+// so |u| = 1, Σ_k u_k u_kᵀ = (4/3)·I (NᵀN = 4I − Σ u uᵀ = (8/3)·I), and u_z² = ⅓ for every k.
+//  - One failed sensor k: NᵀN' = (5/3)·I + u_k u_kᵀ, so P = (3/5)·I − (9/40)·u_k u_kᵀ:
+//    trace 9/5 − 9/40 = 1.575, var_c = 3/5 − (9/40)·u_c². z: 3/5 − 3/40 = 0.525. At φ = 45°,
+//    u_x² = ¼(1 − a)² = ⅓ − 1/(2√3) and u_y² = ¼(1 + a)² = ⅓ + 1/(2√3), so x, y are
+//    0.525 ± 9/(80√3) = 0.525 ± 3√3/80 = 0.5900 / 0.4600 D; the other sensors are this turned by
+//    90° (x and y swap). "About 0.525 D" is the mean (and z), with a ±0.065 D spread in x, y.
+//  - Two failed sensors j, k with c = u_j·u_k: NᵀN'' = ⅔·I + u_j u_jᵀ + u_k u_kᵀ, eigenvalues
+//    5/3 + c along v₊ ∝ u_j + u_k, 5/3 − c along v₋ ∝ u_j − u_k, ⅔ along w ∝ u_j × u_k. Adjacent
+//    (Δφ = 90°): c = ⅓; opposite (180°): c = −⅓. Either way c² = 1/9 and the trace is
+//    (10/3)/(25/9 − 1/9) + 3/2 = 1.25 + 1.5 = 2.75 D.
+//    z: v₊_z² = (2/3)/(1 + c), v₋_z = 0, w_z² = 1 − v₊_z², so
+//    var_z = v₊_z²/(5/3 + c) + (3/2)·w_z²: adjacent ½/2 + (3/2)·½ = 1, opposite 1/(4/3) = 0.75.
+//    Opposite (sensors 1, 3): v₊ = ẑ; v₋ ∝ (1 − a, −(1 + a), 0), v₋_x² = (2 − √3)/4, and w ⟂ v₋
+//    in the xy plane, eigenvalues ½ and 3/2: var_x = [(2 − √3) + 3(2 + √3)]/8 = 1 + √3/4,
+//    var_y = 1 − √3/4 = 0.567 / 1.433 D (1, 3 and 2, 4 swap x and y).
+//    Adjacent (sensors 1, 2): u_j + u_k = (1, −a, √2·b), u_j − u_k = (−a, −1, 0), so
+//    v₊² = (3/8, 1/8, ½), v₋² = (¼, ¾, 0), w² = (3/8, 1/8, ½) and with eigenvalues ½, ¾, 3/2:
+//    var_x = 3/16 + 3/16 + 9/16 = 15/16, var_y = 1/16 + 9/16 + 3/16 = 13/16, var_z = 1
+//    (0.8125 / 0.9375 / 1 D; other adjacent pairs swap x and y).
+//    So the brief's 0.75–1 D is exactly the range of z over all pairs, and of all three
+//    components for adjacent pairs.
+// closed_form_octa_covariance() below evaluates P = (3/5)I − (9/40)u uᵀ and the two-failure
+// eigen-decomposition from the block's axes alone, without the analysis code under test.
+
+/// u_k = n_k × m_k of sensor k of a dual-axis block: the normal of the plane of its two axes.
+Vec3 plane_normal(const Block& b, int sensor) {
+  const std::vector<int>& ch = b.sensor(sensor).channels;
+  return b.axis_inB(ch[0]).cross(b.axis_inB(ch[1]));
+}
+
+/// P (units of D) of n4-octa at 45° with the sensors `failed` (one or two) removed, from the
+/// closed forms above: one failure (3/5)I − (9/40)uuᵀ; two, Σ v vᵀ/λ over v₊, v₋, w.
+Mat3 closed_form_octa_covariance(const Block& b, const std::vector<int>& failed) {
+  const Vec3 uj = plane_normal(b, failed[0]);
+  if (failed.size() == 1) {
+    return 0.6 * Mat3::Identity() - (9.0 / 40.0) * uj * uj.transpose();
+  }
+  const Vec3 uk = plane_normal(b, failed[1]);
+  const double c = uj.dot(uk);
+  const Vec3 vp = (uj + uk).normalized();
+  const Vec3 vm = (uj - uk).normalized();
+  const Vec3 w = uj.cross(uk).normalized();
+  return vp * vp.transpose() / (5.0 / 3.0 + c) + vm * vm.transpose() / (5.0 / 3.0 - c) + 1.5 * w * w.transpose();
+}
+
+TEST(AnalysisN4Octa, CovariancesMatchTheirClosedFormsForEveryOneAndTwoSensorFailure) {
+  const Block b = make_preset("n4-octa");
+  // The premises of the closed forms: orthonormal axes per sensor, u_z² = ⅓, u_j·u_k = ⅔cosΔφ + ⅓.
+  for (int k = 0; k < 4; ++k) {
+    const std::vector<int>& ch = b.sensor(k).channels;
+    ASSERT_NEAR(b.axis_inB(ch[0]).dot(b.axis_inB(ch[1])), 0.0, kExact) << "sensor " << k + 1;
+    EXPECT_NEAR(plane_normal(b, k).z() * plane_normal(b, k).z(), 1.0 / 3.0, kExact) << "sensor " << k + 1;
+    EXPECT_NEAR(plane_normal(b, k).dot(plane_normal(b, (k + 1) % 4)), 1.0 / 3.0, kExact);
+    EXPECT_NEAR(plane_normal(b, k).dot(plane_normal(b, (k + 2) % 4)), -1.0 / 3.0, kExact);
+  }
+  for (int j = 0; j < 4; ++j) {
+    const Mat3 p1 = closed_form_octa_covariance(b, {j});
+    EXPECT_TRUE(cov_of(single(b, j)).P_D.isApprox(p1, kExact)) << "sensor " << j + 1;
+    for (int k = j + 1; k < 4; ++k) {
+      const Mat3 p2 = closed_form_octa_covariance(b, {j, k});
+      EXPECT_TRUE(cov_of(analyze_failure_set(b, {j, k})).P_D.isApprox(p2, kExact)) << "sensors " << j + 1 << ", " << k + 1;
+      const bool opposite = k - j == 2;
+      const Vec3 v = p2.diagonal();
+      EXPECT_NEAR(v.z(), opposite ? 0.75 : 1.0, kExact);
+      EXPECT_NEAR(v.head<2>().minCoeff(), opposite ? 1.0 - std::sqrt(3.0) / 4.0 : 13.0 / 16.0, kExact);
+      EXPECT_NEAR(v.head<2>().maxCoeff(), opposite ? 1.0 + std::sqrt(3.0) / 4.0 : 15.0 / 16.0, kExact);
+    }
+  }
+}
+
 TEST(AnalysisN4Octa, OneFailureGivesMeanComponentVariance0525DWithXYSpread) {
   const Block b = make_preset("n4-octa");
   const double kXYSpread = 3.0 * std::sqrt(3.0) / 80.0;  // 0.0650 D: x, y are 0.4600 / 0.5900 D
@@ -67,9 +141,10 @@ TEST(AnalysisN4Octa, OneFailureGivesMeanComponentVariance0525DWithXYSpread) {
   }
 }
 
-// Computed: with two failed the brief's 0.75D–1D is exactly the range of the z component over
-// all pairs, and of all three components for two ADJACENT failed sensors (0.8125..1 D). Two
-// OPPOSITE failed sensors (1,3 or 2,4) leave x, y at 1 ∓ √3/4 = 0.567 / 1.433 D, outside that range.
+// Derived above: with two failed the brief's 0.75D–1D is exactly the range of the z component
+// over all pairs, and of all three components for two ADJACENT failed sensors (13/16..1 D). Two
+// OPPOSITE failed sensors (1,3 or 2,4) leave x, y at 1 ∓ √3/4 = 0.567 / 1.433 D, outside that
+// range. The trace is 2.75 D for every pair (c² = 1/9 for both kinds).
 TEST(AnalysisN4Octa, TwoFailuresKeepZWithin075To1DAndAdjacentPairsAllComponents) {
   const Block b = make_preset("n4-octa");
   AnalysisOptions opt;
@@ -107,7 +182,7 @@ TEST(AnalysisN4Octa, AlphaSweepFindsTheOptimumAt45Deg) {
     return *a.worst_single_failure_trace_D < *b.worst_single_failure_trace_D;
   });
   EXPECT_EQ(worst_min->alpha_deg, 45.0);
-  EXPECT_NEAR(*worst_min->worst_single_failure_trace_D, 1.575, kExact);
+  EXPECT_NEAR(*worst_min->worst_single_failure_trace_D, 9.0 / 5.0 - 9.0 / 40.0, kExact);  // 1.575, derived above
 }
 
 TEST(AnalysisN4Octa, AlphaAndItsMirrorHaveTheSameCovarianceSpectrumSoTheSweepStopsAt90) {
@@ -168,8 +243,25 @@ TEST(AnalysisSixCone, PrintedMatrixN6GivesTheSameFiguresWithinItsRounding) {
   expect_six_cone_figures(make_preset("n6-cone"), kPrinted);
 }
 
+// cone:6 in closed form: axes n_k at polar θ (cos²θ = ⅓, sin²θ = ⅔) and azimuth 60°·k, so
+// NᵀN = Σ n nᵀ = diag(6·⅔·½, 6·⅔·½, 6·⅓) = 2·I: P = I/2, trace 1.5 D.
+//  - One failed sensor k: NᵀN' = 2I − n nᵀ, eigenvalue 1 along n and 2 across it, so
+//    P = I/2 + n nᵀ/2: trace 2 D, var_z = ½ + ⅓·½ = ⅔ D, var_x = ½ + ⅓cos²φ_k ∈ {5/6, 7/12},
+//    var_y = ½ + ⅓sin²φ_k ∈ {½, ¾}: x, y span 0.5 … 5/6 D (the brief's 0.83 D).
+//  - Two failed sensors j, k with c = n_j·n_k = cos²θ + sin²θ·cos Δφ = ⅓ + ⅔ cos Δφ: the pair's
+//    share has eigenvalues 1 ± c, so NᵀN'' has 1 − c, 1 + c and 2, and the trace is
+//    1/(1 − c) + 1/(1 + c) + ½ = 2/(1 − c²) + ½. Adjacent (60°): c = ⅔, 2/(5/9) + ½ = 4.1 D;
+//    every second (120°): c = 0, 2.5 D; opposite (180°): c = −⅓, 2/(8/9) + ½ = 2.75 D.
 TEST(AnalysisSixCone, AdjacentPairIsTheWorstAndEverySecondPairTheBest) {
   const Block b = make_preset("cone:6");
+  // The closed form's c from the axes themselves, and its trace, without the analysis code.
+  const auto closed_form_trace = [&b](int j, int k) {
+    const double c = b.axis_inB(j).dot(b.axis_inB(k));
+    return 2.0 / (1.0 - c * c) + 0.5;
+  };
+  EXPECT_NEAR(closed_form_trace(0, 1), 4.1, kExact);
+  EXPECT_NEAR(closed_form_trace(0, 2), 2.5, kExact);
+  EXPECT_NEAR(closed_form_trace(0, 3), 2.75, kExact);
   EXPECT_NEAR(cov_of(analyze_failure_set(b, {0, 1})).trace_D, 4.1, kExact);
   EXPECT_NEAR(cov_of(analyze_failure_set(b, {0, 2})).trace_D, 2.5, kExact);
   EXPECT_NEAR(cov_of(analyze_failure_set(b, {0, 3})).trace_D, 2.75, kExact);

@@ -47,6 +47,35 @@ double mean_variance(const Eigen::MatrixXd& G, const Eigen::MatrixXd& R) {
   return (G * R * G.transpose()).trace() / 3.0;
 }
 
+/// R as study.hpp and app/docs/study.md define it, written out here rather than taken from
+/// channel_covariance() (the code under test): channel i of n (0-based) has variance
+/// σ_i² = σ²·s^(i/(n−1) − ½), so the diagonal runs from σ²/√s to σ²·√s (max/min = s, geometric
+/// mean σ²), and R_ij = ρ·σ_iσ_j off the diagonal. E.g. σ = 0.01, s = 16, n = 6: the variances
+/// are 1e-4 × (¼, 16^−0.3, 16^−0.1, 16^0.1, 16^0.3, 4) = 1e-4 × (0.25, 0.435, 0.758, 1.320, 2.297, 4).
+Eigen::MatrixXd study_test_documented_R(double sigma, double spread, double rho, int n) {
+  Eigen::VectorXd sd(n);
+  for (int i = 0; i < n; ++i) {
+    sd(i) = sigma * std::pow(spread, 0.5 * (static_cast<double>(i) / (n - 1) - 0.5));
+  }
+  Eigen::MatrixXd R(n, n);
+  for (int i = 0; i < n; ++i) {
+    for (int j = 0; j < n; ++j) R(i, j) = (i == j ? 1.0 : rho) * sd(i) * sd(j);
+  }
+  return R;
+}
+
+TEST(Study, DocumentedRHasTheSpreadAndGeometricMeanItsDefinitionPromises) {
+  // The written-out R against the properties the definition states, so that a slip in it
+  // cannot make both sides of the tests below agree by accident.
+  const Eigen::MatrixXd R = study_test_documented_R(0.01, 16.0, 0.0, 6);
+  EXPECT_NEAR(R(0, 0), 0.25e-4, 1e-18);
+  EXPECT_NEAR(R(5, 5), 4.0e-4, 1e-18);
+  EXPECT_NEAR(R.diagonal().maxCoeff() / R.diagonal().minCoeff(), 16.0, 1e-12);
+  EXPECT_NEAR(std::exp(R.diagonal().array().log().mean()), 1e-4, 1e-16);
+  const Eigen::MatrixXd C = study_test_documented_R(0.02, 4.0, 0.3, 8);
+  EXPECT_NEAR(C(2, 5) / std::sqrt(C(2, 2) * C(5, 5)), 0.3, 1e-15);
+}
+
 TEST(Study, LeastSquaresAndMlMatchTheirClosedFormCovariancesAsTheDiagonalSpreads) {
   StudyDefinition s = base_study("n6-cone", 0.01);
   s.sweep.parameter = SweepParameter::kRDiagSpread;
@@ -55,10 +84,11 @@ TEST(Study, LeastSquaresAndMlMatchTheirClosedFormCovariancesAsTheDiagonalSpreads
   ASSERT_EQ(r.points.size(), 2U);
   const Eigen::MatrixXd N = s.base.block.N();
   for (std::size_t j = 0; j < 2; ++j) {
-    const Eigen::MatrixXd R = channel_covariance(point_case(s, static_cast<int>(j)).noise_spec, 6);
+    // The swept value is the point's s; ρ = 0, so R is diagonal and its inverse is W = diag(1/σ_i²).
+    const Eigen::MatrixXd R = study_test_documented_R(0.01, s.sweep.values[j], 0.0, 6);
     const Eigen::MatrixXd G_ls = (N.transpose() * N).ldlt().solve(N.transpose());
-    const Eigen::MatrixXd Ri = R.inverse();
-    const Eigen::MatrixXd G_ml = (N.transpose() * Ri * N).ldlt().solve(N.transpose() * Ri);
+    const Eigen::MatrixXd W = R.diagonal().cwiseInverse().asDiagonal();
+    const Eigen::MatrixXd G_ml = (N.transpose() * W * N).ldlt().solve(N.transpose() * W);
     const double v_ls = mean_variance(G_ls, R);
     const double v_ml = mean_variance(G_ml, R);
     // Readings are independent in time, so each axis has `counted` independent errors and its
@@ -87,7 +117,7 @@ TEST(Study, UniformAndCorrelatedNoiseHaveTheCovarianceRAsked) {
   s.base.noise_spec.diag_spread = 4.0;
   const StudyResult r = run_study(s);
   const Eigen::MatrixXd N = s.base.block.N();
-  const Eigen::MatrixXd R = channel_covariance(s.base.noise_spec, 8);
+  const Eigen::MatrixXd R = study_test_documented_R(0.02, 4.0, 0.3, 8);
   const Eigen::MatrixXd G_ls = (N.transpose() * N).ldlt().solve(N.transpose());
   // Uniform draws have kurtosis 1.8, so a variance estimate's relative SE is √(0.8/n) rather than
   // √(2/n); the √(2/n) bound used here is the looser one. 5 SE.

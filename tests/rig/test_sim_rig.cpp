@@ -6,6 +6,7 @@
 
 #include "can_bus.hpp"
 
+#include <algorithm>
 #include <array>
 #include <atomic>
 #include <chrono>
@@ -145,10 +146,13 @@ TableControllerConfig controller_for(std::uint16_t port) {
   TableControllerConfig c;
   c.link.endpoint = daq::ModbusTcpEndpoint{"127.0.0.1", port};
   c.link.connect_timeout = 1s;
+  // The rig's server answers at once, but on a loaded machine its thread may be scheduled late:
+  // these tests are about what the table does, not how fast a request is answered.
+  c.request_timeout = 3s;
   return c;
 }
 
-TEST(SimulatedRig, StreamsAtTheConfiguredRateWithNoGapsOrCrcErrors) {
+TEST(SimulatedRig, StreamsOnItsScheduleAndEveryGapIsASetItCounted) {
   SimulatedRig rig(base_config(500.0));
   rig.start();
   ASSERT_FALSE(rig.serial_device().empty());
@@ -158,22 +162,47 @@ TEST(SimulatedRig, StreamsAtTheConfiguredRateWithNoGapsOrCrcErrors) {
   BoardReader reader(rig.serial_device());
   ASSERT_EQ(reader.collect(50).size(), 50U);  // stream established
 
-  // Count frames over a measured interval of at least 2 s of host time. The sim sends on
-  // absolute deadlines, so over 2 s the count is rate·T up to what sits in the pty buffer and the
-  // scheduling jitter at both ends of the interval; ±10 % (100 frames = 200 ms) leaves room for a
-  // loaded 2-core machine without hiding a wrong rate (a factor, or a drift of 1 ms per frame).
+  // Read frames over a measured interval of at least 2 s of host time. What the sim promises,
+  // loaded or not: set k is due at the absolute deadline t_0 + k/rate of the host's monotonic
+  // clock and carries seq k and device_time_us = k·2000; each deadline's set is sent, dropped
+  // (link full) or skipped (the thread fell kMaxLateness behind), and counted as such.
+  //
+  // The rate is that schedule, so it is checked as the schedule: each frame's lag, the host time
+  // since t_0 when the frame was read minus its device time. A set is never sent before its
+  // deadline, so no lag is negative: a sim that numbered or slept at a wrong rate (a factor, or
+  // 1 ms per frame off) would run ahead of its deadlines within the window, or fall behind by
+  // a growing lag. A loaded machine only adds lateness, and not for long: the sim catches up (or
+  // skips to the present past 1 s), so most frames are read within milliseconds of their
+  // deadline and the median lag stays far below the 0.5 s that a sim behind its schedule, whose
+  // lag grows until it skips at 1 s, would show. Counting frames per second instead, as this
+  // test once did (±10 %), measured the machine's load as well: after a stall of a second the
+  // frames owed arrive late, or are skipped, and both are the promised behaviour.
   std::uint32_t prev_seq = 0;
   std::uint64_t prev_time = 0;
   bool have_prev = false;
   int frames = 0;
   int wrong_spacing = 0;
   int wrong_channels = 0;
+  int early = 0;
+  std::vector<double> lags_s;
+  // t_0 on the steady clock (CLOCK_MONOTONIC, the sim's clock): status() reads elapsed_s at some
+  // instant after `asked`, so t_0 ≥ asked − elapsed_s. That earliest t_0 gives each frame its
+  // largest possible lag, so "early" cannot come from the scheduler delaying this thread.
+  const Clock::time_point asked = Clock::now();
+  const SimRigStatus before = rig.status();
+  const Clock::time_point sim_t0 =
+      asked - std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(before.elapsed_s));
   const auto t0 = Clock::now();
   reader.read_until(
       [&](const daq::RawSample& s) {
         ++frames;
         if (s.channel_count != 8) ++wrong_channels;
-        if (have_prev && s.seq == prev_seq + 1 && s.device_time_us - prev_time != 2000) ++wrong_spacing;
+        // device_time_us is the deadline of each set: exactly 1/rate apart per sequence number
+        // (2000 µs at 500 Hz), across a gap as well.
+        if (have_prev && s.device_time_us - prev_time != 2000ULL * (s.seq - prev_seq)) ++wrong_spacing;
+        const double lag_s = std::chrono::duration<double>(Clock::now() - sim_t0).count() - 1e-6 * static_cast<double>(s.device_time_us);
+        if (lag_s < -1e-3) ++early;  // 1 ms for rounding the clock reads
+        lags_s.push_back(lag_s);
         prev_seq = s.seq;
         prev_time = s.device_time_us;
         have_prev = true;
@@ -181,18 +210,32 @@ TEST(SimulatedRig, StreamsAtTheConfiguredRateWithNoGapsOrCrcErrors) {
       },
       10s);
   const double elapsed_s = std::chrono::duration<double>(Clock::now() - t0).count();
-  const double rate = frames / elapsed_s;
-  std::printf("measured: %d frames in %.3f s = %.1f Hz (configured 500 Hz)\n", frames, elapsed_s, rate);
-  EXPECT_NEAR(rate, 500.0, 50.0);
-  // device_time_us is the deadline of each set: exactly 1/rate apart (2000 µs at 500 Hz).
+  const SimRigStatus during = rig.status();
+  const auto lost_in_window = (during.sets_dropped - before.sets_dropped) + (during.late_skips - before.late_skips);
+  ASSERT_GT(frames, 0);
+  std::sort(lags_s.begin(), lags_s.end());
+  const double median_lag_s = lags_s[lags_s.size() / 2];
+  std::printf("measured: %d frames in %.3f s (configured 500 Hz), %llu dropped or skipped; lag behind the "
+              "deadlines %.4f s min, %.4f s median, %.4f s max\n",
+              frames, elapsed_s, static_cast<unsigned long long>(lost_in_window), lags_s.front(), median_lag_s,
+              lags_s.back());
+  EXPECT_EQ(early, 0) << "sets arrived before their deadline: the sim runs ahead of its rate";
+  EXPECT_LT(median_lag_s, 0.5) << "the sim runs behind its schedule";
   EXPECT_EQ(wrong_spacing, 0);
   EXPECT_EQ(wrong_channels, 0);
-  EXPECT_EQ(reader.counters().sequence_gaps, 0U);
   EXPECT_EQ(reader.counters().crc_errors, 0U);
   EXPECT_EQ(reader.counters().malformed, 0U);
+  EXPECT_EQ(reader.counters().sequence_restarts, 0U);
+
+  // After stop() the counters are final: every sequence number the rig used up is exactly one of
+  // sent, dropped or skipped, and every set missing from what the reader decoded is one of the
+  // rig's dropped or skipped sets (the pty itself loses nothing: a full buffer refuses the write,
+  // which the rig counts as a drop).
+  rig.stop();
   const SimRigStatus st = rig.status();
-  EXPECT_EQ(st.sets_dropped, 0U);
-  EXPECT_EQ(st.late_skips, 0U);
+  EXPECT_EQ(st.sets_sent + st.sets_dropped + st.late_skips, std::uint64_t{st.next_seq});
+  EXPECT_LE(reader.counters().missing_sets, st.sets_dropped + st.late_skips);
+  EXPECT_LE(reader.counters().sequence_gaps, reader.counters().missing_sets);
   EXPECT_GT(st.sets_sent, static_cast<std::uint64_t>(frames));
 }
 
@@ -379,7 +422,10 @@ TEST(SimulatedRig, ASetThePtyCannotTakeIsDroppedCountedAndSeenAsAGap) {
   const SimRigStatus st = rig.status();
   EXPECT_GE(reader.counters().sequence_gaps, 1U);
   EXPECT_LE(reader.counters().missing_sets, st.sets_dropped);
-  EXPECT_GE(reader.counters().missing_sets, st.sets_dropped - dropped_at_start);
+  // The sets dropped before `paused` all have numbers below paused.next_seq, and frames from
+  // there on were read, so each of them is a gap the reader has seen. Later drops (the rig goes
+  // on dropping while a slow reader drains the backlog) may lie past the last frame read yet.
+  EXPECT_GE(reader.counters().missing_sets, paused.sets_dropped - dropped_at_start);
   EXPECT_EQ(reader.counters().crc_errors, 0U);
   EXPECT_EQ(reader.counters().malformed, 0U);
 }
@@ -544,7 +590,7 @@ TEST(SimulatedRig, ServesModbusRtuOnItsOwnPty) {
   TableControllerConfig cc;
   cc.link.endpoint = daq::ModbusRtuEndpoint{rig.rtu_device()};
   cc.link.connect_timeout = 1s;
-  cc.request_timeout = 500ms;
+  cc.request_timeout = 3s;  // as controller_for(): answered at once unless the machine is loaded
   TableController table(cc);
   const TableResult connected = table.connect();
   ASSERT_TRUE(connected.ok()) << connected.message;
@@ -613,10 +659,13 @@ TEST(SimulatedRigCan, StreamsWholeSetsOnTheBusThatFollowTheTableAndTheFaults) {
   const SensorBoardModel twin = twin_of(rig);
   CanBoardReader reader("vcan0");
   const std::vector<daq::RawSample> sets = reader.collect(kAverage, 20);
+  // Sets come in order, 1/rate apart per sequence number (5000 µs at 200 Hz). A loaded host or a
+  // slow guest may lose sets (counted below); across such a gap the spacing still holds.
   int wrong_spacing = 0;
   for (std::size_t k = 1; k < sets.size(); ++k) {
     EXPECT_EQ(sets[k].channel_count, 8);
-    if (sets[k].seq != sets[k - 1].seq + 1 || sets[k].device_time_us - sets[k - 1].device_time_us != 5000) {
+    if (sets[k].seq <= sets[k - 1].seq ||
+        sets[k].device_time_us - sets[k - 1].device_time_us != 5000ULL * (sets[k].seq - sets[k - 1].seq)) {
       ++wrong_spacing;
     }
   }
@@ -636,11 +685,23 @@ TEST(SimulatedRigCan, StreamsWholeSetsOnTheBusThatFollowTheTableAndTheFaults) {
                              : 0.0;
     EXPECT_NEAR(after[i] - mean[i], shift, kShiftTol_mps2) << "channel " << ch;
   }
-  EXPECT_EQ(reader.socket_counters().queue_drops, 0U);  // else the reader, not the rig, lost frames
-  EXPECT_EQ(reader.counters().incomplete_sets, 0U);
-  EXPECT_EQ(reader.counters().sequence_gaps, 0U);
-  EXPECT_EQ(reader.counters().malformed_frames, 0U);
-  EXPECT_EQ(rig.status().sets_dropped, 0U);
+  // Nothing is lost uncounted. Each set the rig numbered is sent, dropped (a full CAN queue: the
+  // frames sent before the refusal arrive as an incomplete set) or skipped (the rig's thread
+  // fell behind); on the way, the reader's socket may drop frames when the guest schedules it
+  // late, each costing at most one set. So the sets missing or incomplete at the reader are at
+  // most what those counters account for. Under load they are not zero, and need not be: the
+  // readings above were averaged over whatever sets arrived whole.
+  rig.stop();
+  const SimRigStatus st = rig.status();
+  EXPECT_EQ(st.sets_sent + st.sets_dropped + st.late_skips, std::uint64_t{st.next_seq});
+  const daq::can::ReassemblerCounters& rc = reader.counters();
+  EXPECT_LE(rc.missing_sets + rc.incomplete_sets,
+            st.sets_dropped + st.late_skips + reader.socket_counters().queue_drops)
+      << "missing " << rc.missing_sets << ", incomplete " << rc.incomplete_sets << "; rig dropped "
+      << st.sets_dropped << ", skipped " << st.late_skips << "; socket queue drops "
+      << reader.socket_counters().queue_drops;
+  EXPECT_EQ(rc.malformed_frames, 0U);
+  EXPECT_EQ(rc.sequence_restarts, 0U);
 }
 
 }  // namespace

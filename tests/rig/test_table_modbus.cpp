@@ -531,10 +531,13 @@ TEST(TableOverModbusTcp, OtherUnitIdsGetGatewayTargetFailedAndUnitFFIsTheTable) 
   ASSERT_TRUE(raw.open().ok());
   ASSERT_TRUE(raw.start().ok());
   std::array<std::uint16_t, 1> r{};
-  const auto t0 = Clock::now();
-  EXPECT_EQ(raw.read_input_registers(0, r, kRequestTimeout), daq::IoStatus::kError);
+  // Answered, not timed out: the exception code can only come from a reply, and the client
+  // counts a reply, not a timeout. The timeout is generous so that a loaded machine cannot turn
+  // a slow answer into a timeout; how fast the answer comes is not what this test is about.
+  EXPECT_EQ(raw.read_input_registers(0, r, 5s), daq::IoStatus::kError);
   EXPECT_EQ(raw.last_exception(), reg::exception::kGatewayTargetFailed);
-  EXPECT_LT(ms_since(t0), 100.0);  // answered, not timed out
+  EXPECT_EQ(raw.counters().exceptions, 1U);
+  EXPECT_EQ(raw.counters().timeouts, 0U);
 
   c.unit_id = 0xFF;  // Modbus TCP's "the device behind this socket"
   daq::ModbusClient direct(c);
