@@ -16,6 +16,16 @@ option(REDLAB_SANITIZE "Build everything with AddressSanitizer and UndefinedBeha
 option(REDLAB_TSAN "Build everything with ThreadSanitizer (clang; scripts/build --tsan)" OFF)
 option(REDLAB_BUILD_TESTS "Build the test suite" ON)
 option(REDLAB_BUILD_BENCHMARKS "Build the Google Benchmark targets under tests/bench" ON)
+# Drawing (gui/): the plots of the reports (VTK, offscreen) and the bench's window (`redlab gui`:
+# Qt 5 Widgets with VTK's QVTKOpenGLNativeWidget). Off, the estimators and the command line build
+# without VTK, Qt, MPI or X11: reports then say that their plots are not built.
+option(REDLAB_WITH_GUI "Build the plots (VTK) and the window (Qt); off: no VTK or Qt needed" ON)
+include(CMakeDependentOption)
+cmake_dependent_option(REDLAB_WITH_WINDOW "Build the Qt window (redlab gui)" ON "REDLAB_WITH_GUI" OFF)
+if(REDLAB_BUILD_TESTS AND NOT REDLAB_WITH_GUI)
+  message(FATAL_ERROR "The test suite checks the plots and the window, so it needs REDLAB_WITH_GUI=ON. "
+                      "Configure with -DREDLAB_BUILD_TESTS=OFF to build RedLab without VTK and Qt.")
+endif()
 
 include(cmake/RedlabWarnings.cmake)
 include(cmake/RedlabPch.cmake)
@@ -52,13 +62,21 @@ find_package(fmt REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus>=3.1.6)
 find_package(Threads REQUIRED)
-# gui/: VTK's charts, rendered offscreen. Debian's VTK 9.1 needs MPI found first (its VTK::mpi
-# target links MPI::MPI_C), and is built for X11 only, hence X11 for the display check.
-find_package(MPI REQUIRED COMPONENTS C)
-find_package(VTK REQUIRED COMPONENTS
-  CommonCore CommonDataModel ChartsCore ViewsContext2D RenderingCore RenderingContext2D
-  RenderingContextOpenGL2 RenderingOpenGL2 RenderingFreeType InteractionStyle IOImage)
-find_package(X11 REQUIRED)
+if(REDLAB_WITH_GUI)
+  # gui/: VTK's charts, rendered offscreen. Debian's VTK 9.1 needs MPI found first (its VTK::mpi
+  # target links MPI::MPI_C), and is built for X11 only, hence X11 for the display check.
+  find_package(MPI REQUIRED COMPONENTS C)
+  set(redlab_vtk_components
+    CommonCore CommonDataModel ChartsCore ViewsContext2D RenderingCore RenderingContext2D
+    RenderingContextOpenGL2 RenderingOpenGL2 RenderingFreeType InteractionStyle IOImage)
+  if(REDLAB_WITH_WINDOW)
+    # The window: Qt Widgets (Qt Test for its panels' tests) and VTK's Qt widget, sources and glyphs.
+    find_package(Qt5 5.15 REQUIRED COMPONENTS Widgets Test)
+    list(APPEND redlab_vtk_components GUISupportQt FiltersSources FiltersGeneral FiltersCore)
+  endif()
+  find_package(VTK REQUIRED COMPONENTS ${redlab_vtk_components})
+  find_package(X11 REQUIRED)
+endif()
 
 add_subdirectory(estimators)
 add_subdirectory(daq)
@@ -77,3 +95,6 @@ if(REDLAB_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
 endif()
+
+# Installing, the Debian package, and RedLab::estimators for other projects.
+include(cmake/RedlabInstall.cmake)

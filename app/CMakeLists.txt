@@ -45,3 +45,9 @@ target_sources(redlab_app PRIVATE replay_command.cpp)
 target_sources(redlab_app PRIVATE report_command.cpp report/session_report_writer.cpp)
 # -- export --
 target_sources(redlab_app PRIVATE export_command.cpp)
+# -- gui --
+if(REDLAB_WITH_WINDOW)
+  target_sources(redlab_app PRIVATE gui_command.cpp)
+  target_link_libraries(redlab_app PRIVATE redlab::window)
+  target_compile_definitions(redlab_app PRIVATE REDLAB_WITH_WINDOW=1)
+endif()

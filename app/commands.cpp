@@ -27,6 +27,10 @@ void add_all_commands(CLI::App& app) {
   add_report_command(app);
   // -- export --
   add_export_command(app);
+  // -- gui --
+#if defined(REDLAB_WITH_WINDOW) && REDLAB_WITH_WINDOW
+  add_gui_command(app);
+#endif
 }
 
 }  // namespace redlab::app

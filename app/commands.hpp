@@ -62,6 +62,11 @@ void add_report_command(CLI::App& app);
 /// `redlab export FILE --csv DIR | --mat OUT.mat`: a session file as CSV files or a MATLAB file (app/docs/export.md).
 void add_export_command(CLI::App& app);
 
+// -- gui --
+/// `redlab gui ...`: the bench's window (app/docs/gui.md). Registered only in a build with the
+/// window (REDLAB_WITH_WINDOW).
+void add_gui_command(CLI::App& app);
+
 /// Builds the whole command line.
 void add_all_commands(CLI::App& app);
 

@@ -20,6 +20,7 @@
 
 #include "command_errors.hpp"
 #include "commands.hpp"
+#include "redlab/estimators/number_text.hpp"
 #include "redlab/rig/live_pipeline.hpp"
 #include "redlab/rig/plan_file.hpp"
 #include "redlab/rig/recorder.hpp"
@@ -49,6 +50,7 @@ struct RunArgs {
   double rate_Hz{100.0};
   double duration_s{0.0};
   bool no_dashboard{false};
+  bool no_realtime{false};  ///< --no-realtime: the reader at normal priority (LivePipeline::Config::realtime_reader)
   std::vector<std::string> at;
   std::string profile;
   std::uint64_t seed{1};
@@ -59,6 +61,8 @@ struct RunArgs {
   std::string record;  ///< --record FILE: the session file to record into (rig/docs/session-file.md)
   bool force{false};   ///< --force: replace an existing --record file
   std::string lab, group, operator_name;  ///< for the recording's metadata
+  double p_fa{0.0};  ///< --p-fa P: the detector's per-sample false-alarm probability at the start
+  CLI::Option* p_fa_opt{nullptr};
   CLI::Option* rig_opt{nullptr};
   CLI::Option* block_opt{nullptr};
   CLI::Option* rate_opt{nullptr};
@@ -72,7 +76,9 @@ struct RunArgs {
 /// cycle (run_dashboard_keys_help(), from the table the dashboard dispatches through).
 std::string run_help_footer() {
   std::string text = fmt::format(
-      "Fault kinds, for --at \"T:fault SENSOR KIND [VALUE]\" (the simulated rig only):\n  {}\n\n", rig::kFaultWordList);
+      "Fault kinds, for --at \"T:fault SENSOR KIND [VALUE]\" (the simulated rig; with --rig FILE, software faults "
+      "on the board's readings):\n  {}\n\n",
+      rig::kFaultWordList);
   text += run_dashboard_keys_help();
   return text + "\nCommands, output and exit statuses: app/docs/run.md";
 }
@@ -120,6 +126,24 @@ std::string run_no_sets_text(const rig::SessionConfig& config, const std::string
                      rig_path, can.base_id);
 }
 
+/// "reader: real-time (SCHED_FIFO 10), at most 0.4 ms behind the board" (app/docs/run.md,
+/// "Real-time reader"): the scheduling the pipeline's reader got and its largest lag.
+std::string reader_line(const rig::Session& session) {
+  const rig::LivePipeline* pipe = session.sensors() != nullptr ? session.sensors()->pipeline() : nullptr;
+  if (pipe == nullptr) return "reader: not started";
+  const rig::ReaderTiming t = pipe->reader_timing();
+  return fmt::format("reader: {}, at most {:.1f} ms behind the board", rig::reader_scheduling_text(t.scheduling),
+                     static_cast<double>(t.lag_max_us) * 1e-3);
+}
+
+/// "sets lost: this PC is overloaded (the reader fell 40 ms behind)": why, when any were lost.
+void print_loss_cause(const rig::Session& session, const rig::LinkStats& link) {
+  if (link.sets_lost() == 0) return;
+  const rig::LivePipeline* pipe = session.sensors() != nullptr ? session.sensors()->pipeline() : nullptr;
+  const rig::ReaderTiming t = pipe != nullptr ? pipe->reader_timing() : rig::ReaderTiming{};
+  std::printf("sets lost: %s\n", rig::loss_cause_text(link, t, session.simulated()).c_str());
+}
+
 /// Everything a run prints at the end. `seed`: the simulated rig's (none with a rig file).
 void print_summary(const rig::RunStatsView& stats, const std::vector<rig::FdiEvent>& fdi, const rig::Session& session,
                    const rig::LinkStats& link, double elapsed_s, int commands_sent, int commands_failed,
@@ -133,7 +157,9 @@ void print_summary(const rig::RunStatsView& stats, const std::vector<rig::FdiEve
     // Figures over no sample would read as a perfect run (rms 0, a threshold at d = 0).
     std::printf("no sample set was processed: no estimates, errors, parity or fdi figures\n");
     std::printf("link: %s\n", rig::link_counters_text(link).c_str());
+    std::printf("%s\n", reader_line(session).c_str());
     std::printf("commands: %d sent, %d failed\n", commands_sent, commands_failed);
+    print_loss_cause(session, link);
     std::printf("lost samples: %llu\n", static_cast<unsigned long long>(link.sets_lost()));
     std::fflush(stdout);
     return;
@@ -180,7 +206,9 @@ void print_summary(const rig::RunStatsView& stats, const std::vector<rig::FdiEve
   }
   std::printf("isolated: %s\n", isolated.empty() ? "none" : isolated.c_str());
   std::printf("link: %s\n", rig::link_counters_text(link).c_str());
+  std::printf("%s\n", reader_line(session).c_str());
   std::printf("commands: %d sent, %d failed\n", commands_sent, commands_failed);
+  print_loss_cause(session, link);
   std::printf("lost samples: %llu\n", static_cast<unsigned long long>(link.sets_lost()));
   std::fflush(stdout);
 }
@@ -258,7 +286,7 @@ bool is_note_entry(const std::string& entry) {
   return rest.rfind("note ", 0) == 0 || rest == "note";
 }
 
-std::vector<rig::ScheduledCommand> parse_schedule(const RunArgs& a, int sensor_count, bool simulated) {
+std::vector<rig::ScheduledCommand> parse_schedule(const RunArgs& a, int sensor_count) {
   std::vector<rig::ScheduledCommand> schedule;
   for (const std::string& entry : a.at) {
     if (is_note_entry(entry)) continue;
@@ -266,11 +294,6 @@ std::vector<rig::ScheduledCommand> parse_schedule(const RunArgs& a, int sensor_c
       schedule.push_back(rig::parse_scheduled_command(entry, sensor_count));
     } catch (const rig::SessionCommandError& e) {
       throw UsageError(e.what());
-    }
-    if (schedule.back().command.kind == rig::SessionCommand::Kind::kSim && !simulated) {
-      throw UsageError(fmt::format("--at '{}': fault, clear and noise act on the simulated rig; with --rig FILE only "
-                                   "table commands (move, home, stop, estop, reset) and readmit are available",
-                                   entry));
     }
   }
   std::stable_sort(schedule.begin(), schedule.end(),
@@ -327,10 +350,24 @@ ExitCode run(const RunArgs& a) {
   SignalCatcher signals;
   const bool simulated = a.rig_opt->count() == 0;
   rig::SessionConfig config = session_config(a);
+  config.pipeline.realtime_reader = !a.no_realtime;
+  if (a.p_fa_opt->count() > 0) {
+    // The range of the command "p-fa P" (rig/session_command.hpp), which can change it later.
+    if (!(a.p_fa > 0.0 && a.p_fa < 0.5)) {
+      throw UsageError(fmt::format("--p-fa {} is not a probability in (0, 0.5); give the detector's per-sample "
+                                   "false-alarm probability, e.g. 1e-4 (default 1e-3)",
+                                   estimators::number_text(a.p_fa)));
+    }
+    // As FaultDetector::set_false_alarm_probability does: the CUSUM rate keeps its ratio to p_fa,
+    // so --p-fa P starts the detector that "0:p-fa P" would switch to.
+    estimators::FdiOptions& fdi = config.pipeline.bank.fdi;
+    fdi.cusum_rate = fdi.cusum_rate / fdi.p_fa * a.p_fa;
+    fdi.p_fa = a.p_fa;
+  }
   if (a.duration_opt->count() > 0 && !(a.duration_s > 0.0 && std::isfinite(a.duration_s))) {
     throw UsageError(fmt::format("--duration {} must be a positive number of seconds", a.duration_s));
   }
-  std::vector<rig::ScheduledCommand> schedule = parse_schedule(a, config.pipeline.block.sensor_count(), simulated);
+  std::vector<rig::ScheduledCommand> schedule = parse_schedule(a, config.pipeline.block.sensor_count());
   std::vector<ScheduledNote> notes = parse_notes(a);
   std::optional<rig::TableProfilePlayer> profile = load_profile(a, config);
   rig::RecordingInfo info;
@@ -346,6 +383,7 @@ ExitCode run(const RunArgs& a) {
       info.calibration_file = !a.cal.empty() ? a.cal : rig::load_rig_file(a.rig).calibration.string();
     }
     info.command_line = "redlab run --record " + a.record;
+    if (a.p_fa_opt->count() > 0) info.command_line += " --p-fa " + estimators::number_text(a.p_fa);
   } else if (a.force || !a.lab.empty() || !a.group.empty() || !a.operator_name.empty()) {
     throw UsageError("--force, --lab, --group and --operator describe a recording; give --record FILE");
   }
@@ -566,7 +604,12 @@ void add_run_command(CLI::App& app) {
                           ->expected(2);
   args->duration_opt = cmd->add_option("--duration", args->duration_s, "stop after SECONDS");
   cmd->add_flag("--no-dashboard", args->no_dashboard, "headless: a status line a second and a summary at the end");
+  cmd->add_flag("--no-realtime", args->no_realtime,
+                "read the board at normal priority, not SCHED_FIFO (see app/docs/run.md, \"Real-time reader\")");
   cmd->add_option("--at", args->at, "\"T:COMMAND\": run COMMAND at T seconds (repeatable; see app/docs/run.md)");
+  args->p_fa_opt = cmd->add_option("--p-fa", args->p_fa,
+                                   "the fault detector's per-sample false-alarm probability at the start, 0 < P < 0.5 "
+                                   "(default 1e-3; the command \"p-fa P\" changes it while running)");
   cmd->add_option("--record", args->record,
                   "record the session into FILE (a session file, rig/docs/session-file.md); n types a note");
   cmd->add_flag("--force", args->force, "with --record: replace an existing file");

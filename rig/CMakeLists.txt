@@ -27,6 +27,10 @@ target_link_libraries(redlab_rig_sim PUBLIC redlab::estimators redlab::daq Threa
   PRIVATE PkgConfig::MODBUS util)  # util: openpty()
 redlab_set_warnings(redlab_rig_sim)
 redlab_precompile(redlab_rig_sim <Eigen/Dense> <string> <vector>)
+# -- software faults --
+# The simulator's fault kinds applied to a real board's counts (reading_faults.hpp), sharing
+# the fault math with the simulated channel (fault_effects.hpp).
+target_sources(redlab_rig_sim PRIVATE sim/src/reading_faults.cpp)
 
 # ---- config: the files a user writes
 # The built-in studies are the TOML files under studies/, compiled in so that `redlab study`
@@ -90,6 +94,9 @@ target_link_libraries(redlab_rig_runtime PUBLIC redlab::rig_config redlab::rig_s
   Threads::Threads PRIVATE PkgConfig::MODBUS fmt::fmt)
 redlab_set_warnings(redlab_rig_runtime)
 redlab_precompile(redlab_rig_runtime <Eigen/Dense> <fmt/format.h> <string> <vector>)
+# -- window: trace taps --
+# A compact trace point of every processed set for the window's live charts (trace_tap.hpp).
+target_sources(redlab_rig_runtime PRIVATE runtime/src/trace_tap.cpp)
 # -- calibration file --
 # Applying a calibration file: calibrated block, conversions, R in (m/s²)², the FDI's ρ.
 target_sources(redlab_rig_runtime PRIVATE runtime/src/calibration_apply.cpp)
@@ -123,6 +130,11 @@ target_sources(redlab_rig_runtime PRIVATE runtime/src/session_study.cpp)
 pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)
 target_sources(redlab_rig_runtime PRIVATE runtime/src/session_export.cpp)
 target_link_libraries(redlab_rig_runtime PRIVATE PkgConfig::MATIO)
+
+# -- software faults --
+# fault/clear/noise on a real board's readings: the plan handed to the reader lock-free, and a
+# SampleSource that applies it to every set (faulted_source.hpp).
+target_sources(redlab_rig_runtime PRIVATE runtime/src/faulted_source.cpp)
 
 # ---- all of rig/
 add_library(redlab_rig INTERFACE)

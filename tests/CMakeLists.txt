@@ -53,6 +53,7 @@ add_subdirectory(rig)
 add_subdirectory(gui)
 add_subdirectory(app)
 add_subdirectory(lab_manuals)
+add_subdirectory(package)
 
 # redlab_threaded_tests: every test executable of tests/daq, tests/rig and tests/app (the runtime,
 # the transports and the command line), whatever their names, and the redlab binary the app tests

@@ -261,6 +261,29 @@ std::vector<std::string> link_lines(const DashboardData& d) {
   return lines;
 }
 
+/// Why sets were lost (rig::loss_cause_text), one cause a line, in red: "    sets lost: this PC
+/// is overloaded (the reader fell 40 ms behind)"; none when nothing was lost.
+std::vector<std::string> loss_cause_lines(const DashboardData& d) {
+  const rig::ReaderTiming reader = d.session->have_sample ? d.session->sample.reader : rig::ReaderTiming{};
+  const std::string causes = rig::loss_cause_text(d.session->link, reader, d.simulated);
+  std::vector<std::string> lines;
+  for (std::size_t pos = 0; pos < causes.size();) {
+    std::size_t next = causes.find("; ", pos);
+    if (next == std::string::npos) next = causes.size();
+    lines.push_back(fmt::format("    {}{}{}{}", lines.empty() ? "sets lost: " : "           ", kRed,
+                                causes.substr(pos, next - pos), kReset));
+    pos = next == causes.size() ? next : next + 2;
+  }
+  return lines;
+}
+
+/// The reader's scheduling and lag: "    reader real-time (SCHED_FIFO 10), 0.1 ms behind (at most 2.3 ms)".
+std::string reader_line(const DashboardData& d) {
+  const rig::ReaderTiming& r = d.session->sample.reader;
+  return fmt::format("    reader {}, {:.1f} ms behind (at most {:.1f} ms)", rig::reader_scheduling_text(r.scheduling),
+                     static_cast<double>(r.lag_us) * 1e-3, static_cast<double>(r.lag_max_us) * 1e-3);
+}
+
 /// The table's state: one line when the terminal is wide enough, else the state and the angles
 /// on two.
 std::vector<std::string> table_lines(const DashboardData& d) {
@@ -283,7 +306,7 @@ std::string sensor_line(const DashboardData& d) {
   const std::string& name = block.sensor(d.selected_sensor).name;
   const int n = d.selected_sensor + 1;
   const int count = block.sensor_count();
-  if (!d.simulated) {
+  if (!d.simulated && !d.software_faults) {
     const char* why_long =
         d.replay ? "(no faults: the recording's sets are replayed)" : "(faults need the simulated rig)";
     const char* why_short = d.replay ? "(no faults: a replay)" : "(no faults: not simulated)";
@@ -294,9 +317,14 @@ std::string sensor_line(const DashboardData& d) {
                                       name, count, why_short)},
                          d.columns);
   }
+  // Faults on a real board's readings are marked as software ones.
+  const char* how_long = d.simulated ? "" : "   (software faults on the board's readings)";
+  const char* how_short = d.simulated ? "" : "  (software faults)";
   return first_fitting({fmt::format("sensor [{}] {}   f: inject {}   c: clear its faults   a: re-admit {}   A: "
-                                    "re-admit every excluded sensor   1-{}: select a sensor",
-                                    n, name, d.next_fault, name, count),
+                                    "re-admit every excluded sensor   1-{}: select a sensor{}",
+                                    n, name, d.next_fault, name, count, how_long),
+                        fmt::format("sensor [{}] {}:  f inject {}  c clear  a re-admit {}  A re-admit all  1-{} select{}",
+                                    n, name, d.next_fault, name, count, how_short),
                         fmt::format("sensor [{}] {}:  f inject {}  c clear  a re-admit {}  A re-admit all  1-{} select",
                                     n, name, d.next_fault, name, count)},
                        d.columns);
@@ -429,8 +457,10 @@ std::string render_dashboard(const DashboardData& d) {
   if (ss.have_sample) {
     std::vector<std::string> link = link_lines(d);
     parts.push_back({{link.front()}, kImportant});
+    if (std::vector<std::string> cause = loss_cause_lines(d); !cause.empty()) parts.push_back({std::move(cause), kImportant});
     link.erase(link.begin());
-    if (!link.empty()) parts.push_back({std::move(link), kCounters});
+    link.push_back(reader_line(d));
+    parts.push_back({std::move(link), kCounters});
   }
   parts.push_back({table_lines(d), kImportant});
   if (!ss.table.last_message.empty()) parts.push_back({{"      " + ss.table.last_message}, kDetail});

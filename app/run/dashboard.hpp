@@ -45,6 +45,7 @@ struct DashboardData {
   std::vector<rig::SessionEvent> fdi_events;  ///< the latest few, oldest first
   int selected_sensor{0};         ///< 0-based
   bool simulated{true};           ///< the fault keys (f, c) act on a simulated rig
+  bool software_faults{false};    ///< or on a real board's readings, in software (marked as such)
   std::string next_fault;         ///< what `f` injects next on the selected sensor, e.g. "bias-step 1.0"
   bool show_readings{false};      ///< the per-channel readings panel (`p`)
   std::deque<std::string> messages;  ///< the command log, newest last; the newest that fit are shown

@@ -58,9 +58,10 @@ constexpr RunKeyBinding kRunKeyBindings[] = {
     {Key::kChar, 'r', RunKeyAction::kReset, "r", "reset the emergency stop and latched faults"},
     {Key::kChar, '1', RunKeyAction::kSelect, "1-9", "select a sensor"},
     {Key::kChar, 'f', RunKeyAction::kFault, "f",
-     "simulated rig: clear the selected sensor, then inject the next fault of its own cycle"},
+     "clear the selected sensor, then inject the next fault of its own cycle (the simulated rig's; with --rig, a "
+     "software fault on the board's readings)"},
     {Key::kChar, 'c', RunKeyAction::kClear, "c",
-     "simulated rig: clear the selected sensor's faults (it stays excluded until re-admitted)"},
+     "clear the selected sensor's faults, simulated or software (it stays excluded until re-admitted)"},
     {Key::kChar, 'a', RunKeyAction::kReadmit, "a", "re-admit the selected sensor (readmit N)"},
     {Key::kChar, 'A', RunKeyAction::kReadmitAll, "A", "re-admit every excluded sensor (readmit all)"},
     {Key::kChar, 'p', RunKeyAction::kReadings, "p", "show or hide the readings panel (counts and m/s² per channel)"},
@@ -235,7 +236,7 @@ bool DashboardKeys::handle(const KeyPress& k, rig::Session& session, RunLog& log
       if (k.ch - '1' < session.block().sensor_count()) selected_sensor = k.ch - '1';
       break;
     case RunKeyAction::kFault:
-      if (session.simulated()) {
+      if (session.simulated() || session.software_faults()) {
         std::size_t& next = fault_cycle[static_cast<std::size_t>(selected_sensor)];
         const DashboardFaultPreset& p = kDashboardFaultCycle[next];
         next = (next + 1) % kDashboardFaultCycleSize;
@@ -244,7 +245,7 @@ bool DashboardKeys::handle(const KeyPress& k, rig::Session& session, RunLog& log
       }
       break;
     case RunKeyAction::kClear:
-      if (session.simulated()) submit(fmt::format("clear {}", sensor));
+      if (session.simulated() || session.software_faults()) submit(fmt::format("clear {}", sensor));
       break;
     case RunKeyAction::kReadmit:
       ++readmits;
@@ -300,6 +301,7 @@ DashboardScreen::Turn DashboardScreen::turn(const rig::SessionSnapshot& snap, do
     d.fdi_events.assign(log_.fdi_recent.begin(), log_.fdi_recent.end());
     d.selected_sensor = keys_.selected_sensor;
     d.simulated = session_.simulated();
+    d.software_faults = session_.software_faults();
     d.next_fault = keys_.next_fault();
     d.show_readings = keys_.show_readings;
     d.messages = log_.messages;

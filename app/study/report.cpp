@@ -99,8 +99,10 @@ double plot_x(const estimators::StudyResult& r, std::size_t j) {
   return numeric_sweep(r.parameter) ? r.points[j].x : static_cast<double>(j + 1);
 }
 
+/// One line per estimator of y over the sweep, with ± `se` as error bars when given.
 gui::LinePlot per_estimator(const estimators::StudyResult& r, const std::string& sweep, std::string title, std::string y_label,
-                            bool log_y, const std::function<double(const estimators::EstimatorStats&)>& y) {
+                            bool log_y, const std::function<double(const estimators::EstimatorStats&)>& y,
+                            const std::function<double(const estimators::EstimatorStats&)>& se = nullptr) {
   gui::LinePlot plot;
   plot.title = std::move(title);
   plot.x_label = x_label(r, sweep);
@@ -114,10 +116,20 @@ gui::LinePlot per_estimator(const estimators::StudyResult& r, const std::string&
     for (std::size_t j = 0; j < r.points.size(); ++j) {
       s.x.push_back(plot_x(r, j));
       s.y.push_back(y(*all_stats(r.points[j])[e]));
+      if (se) s.y_se.push_back(se(*all_stats(r.points[j])[e]));
     }
     plot.series.push_back(std::move(s));
   }
   return plot;
+}
+
+/// Standard error of the mean error variance over the three axes ((m/s²)²): the sum of the
+/// axes' standard errors over 3, the bound that holds whatever the correlation between the axes'
+/// variance estimates (they come from the same runs, and a skewed block couples the axes).
+double mean_variance_se_m2ps4(const estimators::EstimatorStats& s) {
+  double sum = 0.0;
+  for (const estimators::AxisStats& a : s.axis) sum += a.variance_se_m2ps4;
+  return sum / 3.0;
 }
 
 /// Indices (into StudyResult::variants) of the Kalman variants.
@@ -300,9 +312,10 @@ std::string estimator_table(const estimators::StudyResult& r, const std::string&
 std::string results_table(const estimators::StudyResult& r, const StudyPage& page) {
   const std::string& sweep = page.sweep_label;
   std::string md = estimator_table(
-      r, sweep, "Mean error variance ((m/s²)², mean over the three axes) and ratio to LS",
+      r, sweep, "Mean error variance ((m/s²)², mean over the three axes) and ratio to LS, each ± one standard error",
       [](const estimators::EstimatorStats& s) {
-        return report_number(s.mean_variance_m2ps4) + " (" + fmt::format("{:.3f}", s.variance_ratio_to_ls) + ")";
+        return report_number(s.mean_variance_m2ps4) + " ± " + report_number(mean_variance_se_m2ps4(s)) + " (" +
+               fmt::format("{:.3f} ± {:.3f}", s.variance_ratio_to_ls, s.variance_ratio_se) + ")";
       });
   md += estimator_table(r, sweep, page.systematic_heading,
                         [](const estimators::EstimatorStats& s) { return report_number(s.systematic_rms_mps2); });
@@ -660,12 +673,16 @@ std::vector<fs::path> write_study_page(const StudyPage& page, const estimators::
   std::vector<ReportFigure> figures;
   figures.push_back({"variance.png",
                      per_estimator(result, page.sweep_label, page.variance_plot_title, "mean error variance ((m/s²)²)", true,
-                                   [](const estimators::EstimatorStats& s) { return s.mean_variance_m2ps4; }),
-                     "Mean error variance of each estimator (log scale)."});
+                                   [](const estimators::EstimatorStats& s) { return s.mean_variance_m2ps4; },
+                                   mean_variance_se_m2ps4),
+                     "Mean error variance of each estimator (log scale), with bars of ± one standard error (the "
+                     "sum of the axes' standard errors over 3: a bound that holds however the axes correlate)."});
   figures.push_back({"variance-ratio.png",
                      per_estimator(result, page.sweep_label, "Error variance relative to least squares", "variance / LS variance (1)",
-                                   false, [](const estimators::EstimatorStats& s) { return s.variance_ratio_to_ls; }),
-                     "Each estimator's variance divided by least squares' at the same point (1 = as good as LS)."});
+                                   false, [](const estimators::EstimatorStats& s) { return s.variance_ratio_to_ls; },
+                                   [](const estimators::EstimatorStats& s) { return s.variance_ratio_se; }),
+                     "Each estimator's variance divided by least squares' at the same point (1 = as good as LS), "
+                     "with bars of ± one standard error from the spread of the per-run ratios."});
   figures.push_back({"systematic.png",
                      per_estimator(result, page.sweep_label, page.systematic_plot_title, "systematic error (m/s²)",
                                    true, [](const estimators::EstimatorStats& s) { return s.systematic_rms_mps2; }),
@@ -673,19 +690,24 @@ std::vector<fs::path> write_study_page(const StudyPage& page, const estimators::
   if (has_harmonics) {
     figures.push_back({"gain.png",
                        per_estimator(result, page.sweep_label, "Gain at the input frequency", "estimate amplitude / input amplitude (1)",
-                                     false, [](const estimators::EstimatorStats& s) { return s.harmonics.front().gain; }),
-                       "Amplitude of each estimator's response to the harmonic input, over the input's amplitude."});
+                                     false, [](const estimators::EstimatorStats& s) { return s.harmonics.front().gain; },
+                                     [](const estimators::EstimatorStats& s) { return s.harmonics.front().gain_se; }),
+                       "Amplitude of each estimator's response to the harmonic input, over the input's amplitude "
+                       "(bars: ± one standard error from the run-by-run fits)."});
     figures.push_back({"lag.png",
                        per_estimator(result, page.sweep_label, "Lag behind the input", "lag (ms)", false,
-                                     [](const estimators::EstimatorStats& s) { return s.harmonics.front().lag_s * 1e3; }),
-                       "Delay of each estimator's response to the harmonic input (phase delay / ω)."});
+                                     [](const estimators::EstimatorStats& s) { return s.harmonics.front().lag_s * 1e3; },
+                                     [](const estimators::EstimatorStats& s) { return s.harmonics.front().lag_se_s * 1e3; }),
+                       "Delay of each estimator's response to the harmonic input (phase delay / ω; bars: ± one "
+                       "standard error from the run-by-run fits)."});
   }
   if (has_steps) {
     figures.push_back({"step-response.png",
                        per_estimator(result, page.sweep_label, "Step response time", "time to within 10 % of the step (ms)", false,
-                                     [](const estimators::EstimatorStats& s) { return s.steps.front().response_time_s * 1e3; }),
+                                     [](const estimators::EstimatorStats& s) { return s.steps.front().response_time_s * 1e3; },
+                                     [](const estimators::EstimatorStats& s) { return s.steps.front().response_time_se_s * 1e3; }),
                        "Time from the step until each estimator's mean estimate is within 10 % of the step of "
-                       "the new value (0: at once)."});
+                       "the new value (0: at once; bars: ± one standard error)."});
   }
   if (has_kalman_theory) {
     figures.push_back({"kalman-theory.png", kalman_theory_plot(result, page.sweep_label),

@@ -111,6 +111,7 @@ FaultDetector::FaultDetector(const Block& block, const MatNN& R, const FdiOption
   const double rho = options_.noise_correlation;
   sum_variance_factor_ = (1.0 + rho) / (1.0 - rho);
   cusum_scale_ = 1.0 / std::sqrt(sum_variance_factor_);
+  cusum_rate_per_p_fa_ = options_.cusum_rate / options_.p_fa;
   configure();
 }
 
@@ -128,6 +129,19 @@ FdiMode FaultDetector::set_mask(ChannelMask working) {
 }
 
 void FaultDetector::reset() { restart_detection(); }
+
+void FaultDetector::set_false_alarm_probability(double p_fa) {
+  check_open_unit(p_fa, "p_fa");
+  const double cusum_rate = cusum_rate_per_p_fa_ * p_fa;
+  if (!(cusum_rate > 0.0 && cusum_rate < 1.0)) {
+    throw std::invalid_argument("FDI option cusum_rate = " + number_text(cusum_rate) + " (" +
+                                number_text(cusum_rate_per_p_fa_) + " × p_fa = " +
+                                number_text(p_fa) + ") is outside (0, 1); choose a smaller p_fa");
+  }
+  options_.p_fa = p_fa;
+  options_.cusum_rate = cusum_rate;
+  configure();  // scalar root finds and fixed-capacity resets: nothing allocates
+}
 
 void FaultDetector::configure() noexcept {
   const int d = parity_.dim();
@@ -253,6 +267,7 @@ FdiResult FaultDetector::update(const VecN& y) noexcept {
   r.mode = parity_.mode();
   r.state = state_;
   r.threshold = chi2_threshold_;
+  r.p_fa = options_.p_fa;
   r.cusum_threshold = cusum_h_;
   if (y.size() < block_.channel_count()) {
     r.input_ok = false;

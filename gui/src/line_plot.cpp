@@ -41,23 +41,12 @@
 #include <vtkWindowToImageFilter.h>
 
 #include "redlab/gui/offscreen_display.hpp"
+#include "palette.hpp"
 
 namespace redlab::gui {
 namespace fs = std::filesystem;
 namespace {
 
-// Okabe & Ito (2008), "Color Universal Design", ordered for lines on white: the pale yellow
-// and black come last (black would be taken for text, yellow is faint on white).
-constexpr std::array<Rgb, 8> kPalette{{
-    {0, 114, 178},    // blue
-    {213, 94, 0},     // vermillion
-    {0, 158, 115},    // bluish green
-    {204, 121, 167},  // reddish purple
-    {230, 159, 0},    // orange
-    {86, 180, 233},   // sky blue
-    {240, 228, 66},   // yellow
-    {0, 0, 0},        // black
-}};
 constexpr std::array<int, 4> kMarkers{vtkPlotPoints::CIRCLE, vtkPlotPoints::SQUARE,
                                       vtkPlotPoints::DIAMOND, vtkPlotPoints::CROSS};
 
@@ -102,6 +91,23 @@ std::vector<Run> drawable_runs(const PlotSeries& s, bool log_x, bool log_y) {
     runs.back().y.push_back(y);
   }
   return runs;
+}
+
+/// The error bars of a series: a two-point run from y − se to y + se at each drawable point
+/// with a finite se > 0 (from y up only where y − se is not drawable on a log axis).
+std::vector<Run> error_bar_runs(const PlotSeries& s, bool log_x, bool log_y) {
+  std::vector<Run> bars;
+  for (std::size_t i = 0; i < s.y_se.size(); ++i) {
+    const double x = s.x[i];
+    const double y = s.y[i];
+    const double se = s.y_se[i];
+    const bool drawable =
+        std::isfinite(x) && std::isfinite(y) && (!log_x || x > 0.0) && (!log_y || y > 0.0);
+    if (!drawable || !std::isfinite(se) || se <= 0.0) continue;
+    const double low = (log_y && y - se <= 0.0) ? y : y - se;
+    bars.push_back(Run{{x, x}, {low, y + se}});
+  }
+  return bars;
 }
 
 /// Collects VTK error events of the objects it observes, so they become a PlotError instead of
@@ -164,8 +170,13 @@ void set_range(vtkAxis* axis, std::pair<double, double> range) {
   axis->SetUnscaledRange(range.first, range.second);  // data units, log axis or not
 }
 
+/// Width of an error bar (pixels): thinner than the line, so the line stays readable.
+constexpr float kErrorBarWidthPx = 2.0F;
+
+/// One run as a line (with markers) of series `index`; `bar`: an error bar instead (thinner, no
+/// markers, never in the legend).
 void add_run(vtkChartXY& chart, const Run& run, const std::string& label, std::size_t index,
-             bool in_legend) {
+             bool in_legend, bool bar = false) {
   vtkNew<vtkTable> table;
   vtkNew<vtkDoubleArray> xs;
   xs->SetName("x");
@@ -186,10 +197,12 @@ void add_run(vtkChartXY& chart, const Run& run, const std::string& label, std::s
   line->SetInputData(table, 0, 1);
   const Rgb c = series_colour(index);
   line->SetColor(c.r, c.g, c.b, 255);
-  line->SetWidth(kLineWidthPx);
+  line->SetWidth(bar ? kErrorBarWidthPx : kLineWidthPx);
   line->SetLabel(label);
-  line->SetLegendVisibility(in_legend);
-  if (auto* points = vtkPlotPoints::SafeDownCast(line); points != nullptr) {
+  line->SetLegendVisibility(in_legend && !bar);
+  if (auto* points = vtkPlotPoints::SafeDownCast(line); bar && points != nullptr) {
+    points->SetMarkerStyle(vtkPlotPoints::NONE);
+  } else if (points != nullptr) {
     points->SetMarkerStyle(kMarkers[(index / kPalette.size()) % kMarkers.size()]);
     points->SetMarkerSize(kMarkerSizePx);
   }
@@ -221,6 +234,7 @@ void pin_dri_driver() {
 /// Renders the chart and returns the PNG file's bytes.
 std::vector<unsigned char> render_png(const LinePlot& plot,
                                       const std::vector<std::vector<Run>>& runs,
+                                      const std::vector<std::vector<Run>>& bars,
                                       const fs::path& file, int width_px, int height_px) {
   vtkNew<ErrorCollector> errors;
   vtkNew<vtkContextView> view;
@@ -251,10 +265,14 @@ std::vector<unsigned char> render_png(const LinePlot& plot,
       continue;
     }
     for (std::size_t r = 0; r < runs[i].size(); ++r) add_run(*chart, runs[i][r], label, i, r == 0);
+    for (const Run& b : bars[i]) add_run(*chart, b, label, i, false, true);
   }
 
-  set_range(chart->GetAxis(vtkAxis::BOTTOM), padded_range(runs, true, plot.log_x));
-  set_range(chart->GetAxis(vtkAxis::LEFT), padded_range(runs, false, plot.log_y));
+  // The axes take in the bars' ends too, so no bar is cut by the frame.
+  std::vector<std::vector<Run>> extent = runs;
+  extent.insert(extent.end(), bars.begin(), bars.end());
+  set_range(chart->GetAxis(vtkAxis::BOTTOM), padded_range(extent, true, plot.log_x));
+  set_range(chart->GetAxis(vtkAxis::LEFT), padded_range(extent, false, plot.log_y));
 
   chart->SetShowLegend(true);
   vtkChartLegend* legend = chart->GetLegend();
@@ -366,6 +384,7 @@ void write_png(const LinePlot& plot, const fs::path& file, int width_px, int hei
   }
   if (plot.series.empty()) fail(file, "the plot has no series; add at least one PlotSeries");
   std::vector<std::vector<Run>> runs;
+  std::vector<std::vector<Run>> bars;
   bool anything = false;
   for (std::size_t i = 0; i < plot.series.size(); ++i) {
     const auto& s = plot.series[i];
@@ -374,7 +393,13 @@ void write_png(const LinePlot& plot, const fs::path& file, int width_px, int hei
                      std::to_string(s.x.size()) + " x values but " + std::to_string(s.y.size()) +
                      " y values; give every point one x and one y");
     }
+    if (!s.y_se.empty() && s.y_se.size() != s.y.size()) {
+      fail(file, "series " + std::to_string(i) + " ('" + s.label + "') has " +
+                     std::to_string(s.y.size()) + " y values but " + std::to_string(s.y_se.size()) +
+                     " standard errors; give one per point, or none");
+    }
     runs.push_back(drawable_runs(s, plot.log_x, plot.log_y));
+    bars.push_back(error_bar_runs(s, plot.log_x, plot.log_y));
     anything = anything || !runs.back().empty();
   }
   if (!anything) {
@@ -393,7 +418,7 @@ void write_png(const LinePlot& plot, const fs::path& file, int width_px, int hei
   TempFile temp(file);  // before rendering: an unwritable directory fails fast
   std::optional<OffscreenDisplay> display;
   if (!OffscreenDisplay::current_display_usable()) display.emplace();
-  temp.write_and_commit(render_png(plot, runs, file, width_px, height_px));
+  temp.write_and_commit(render_png(plot, runs, bars, file, width_px, height_px));
 }
 
 }  // namespace redlab::gui

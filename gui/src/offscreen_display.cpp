@@ -4,11 +4,15 @@
 #include <poll.h>
 #include <signal.h>
 #include <sys/prctl.h>
+#include <sys/random.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <array>
 #include <cerrno>
 #include <chrono>
+#include <cstdint>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
@@ -78,13 +82,85 @@ void stop_server(pid_t pid) {
   }
 }
 
+/// The Xauthority file format (libXau's AuWrite): per entry a big-endian 16-bit family, then
+/// address, display number, protocol name and data, each a big-endian 16-bit length and bytes.
+constexpr std::uint16_t kFamilyWild = 0xFFFF;  // matches any host (Xau.h FamilyWild)
+constexpr const char* kCookieProtocol = "MIT-MAGIC-COOKIE-1";
+constexpr std::size_t kCookieBytes = 16;
+
+void put_counted(std::string& out, const std::string& bytes) {
+  out.push_back(static_cast<char>((bytes.size() >> 8) & 0xFF));
+  out.push_back(static_cast<char>(bytes.size() & 0xFF));
+  out += bytes;
+}
+
+/// A private directory (mode 0700) with an Xauthority file (mode 0600) holding one fresh
+/// MIT-MAGIC-COOKIE-1 for any display number (an empty number field matches every display, so
+/// the file is written before Xvfb has chosen its number). Sets `dir` and returns the file.
+std::string write_cookie_file(std::string& dir) {
+  std::string cookie(kCookieBytes, '\0');
+  std::size_t got = 0;
+  while (got < cookie.size()) {
+    const ssize_t n = ::getrandom(cookie.data() + got, cookie.size() - got, 0);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) throw DisplayError("cannot make an auth cookie for Xvfb: getrandom() failed: " + errno_text(errno));
+    got += static_cast<std::size_t>(n);
+  }
+  std::string templ = (std::filesystem::temp_directory_path() / "redlab-xauth-XXXXXX").string();
+  if (::mkdtemp(templ.data()) == nullptr) {
+    throw DisplayError("cannot make a private directory for Xvfb's auth cookie in " +
+                       std::filesystem::temp_directory_path().string() + ": " + errno_text(errno) +
+                       "; set TMPDIR to a writable folder");
+  }
+  dir = templ;
+  const std::string file = dir + "/Xauthority";
+  std::string entry;
+  entry.push_back(static_cast<char>((kFamilyWild >> 8) & 0xFF));
+  entry.push_back(static_cast<char>(kFamilyWild & 0xFF));
+  put_counted(entry, "");  // address: any (FamilyWild)
+  put_counted(entry, "");  // display number: any
+  put_counted(entry, kCookieProtocol);
+  put_counted(entry, cookie);
+  const int fd = ::open(file.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC | O_NOFOLLOW, 0600);
+  bool ok = fd >= 0 && ::fchmod(fd, 0600) == 0;
+  const int err = errno;
+  std::size_t written = 0;
+  while (ok && written < entry.size()) {
+    const ssize_t n = ::write(fd, entry.data() + written, entry.size() - written);
+    if (n < 0 && errno == EINTR) continue;
+    ok = n > 0;
+    if (ok) written += static_cast<std::size_t>(n);
+  }
+  if (fd >= 0) ok = ::close(fd) == 0 && ok;
+  if (!ok) {
+    ::unlink(file.c_str());
+    ::rmdir(dir.c_str());
+    dir.clear();
+    throw DisplayError("cannot write Xvfb's auth cookie to " + file + ": " + errno_text(err != 0 ? err : errno));
+  }
+  return file;
+}
+
+void remove_cookie_file(const std::string& dir, const std::string& file) {
+  if (!file.empty()) ::unlink(file.c_str());
+  if (!dir.empty()) ::rmdir(dir.c_str());
+}
+
+void restore_env(const char* name, const std::optional<std::string>& value) {
+  if (value) {
+    ::setenv(name, value->c_str(), 1);
+  } else {
+    ::unsetenv(name);
+  }
+}
+
 struct Started {
   pid_t pid;
   std::string display;
 };
 
-/// Starts `Xvfb -displayfd` and waits until it has written its display number.
-Started start_xvfb() {
+/// Starts `Xvfb -displayfd -auth FILE` and waits until it has written its display number.
+Started start_xvfb(const std::string& auth_file) {
   const std::string xvfb = find_in_path("Xvfb");
   if (xvfb.empty()) throw DisplayError(kInstallHint);
 
@@ -96,7 +172,8 @@ Started start_xvfb() {
   // Everything the child needs is prepared before fork(): after it, only async-signal-safe calls.
   constexpr int kChildReadyFd = 3;
   std::vector<std::string> args = {xvfb, "-displayfd", std::to_string(kChildReadyFd),
-                                   "-screen", "0", "1280x1024x24", "-nolisten", "tcp", "-noreset"};
+                                   "-screen", "0", "1280x1024x24", "-nolisten", "tcp", "-noreset",
+                                   "-auth", auth_file};
   std::vector<char*> argv;
   for (auto& a : args) argv.push_back(a.data());
   argv.push_back(nullptr);
@@ -193,9 +270,21 @@ OffscreenDisplay::OffscreenDisplay(Mode mode) {
     display_ = *previous_display_;
     return;
   }
-  Started s = start_xvfb();
+  if (const char* xauth = std::getenv("XAUTHORITY"); xauth != nullptr) previous_xauthority_ = xauth;
+  auth_file_ = write_cookie_file(auth_dir_);
+  Started s{-1, {}};
+  try {
+    s = start_xvfb(auth_file_);
+  } catch (...) {
+    remove_cookie_file(auth_dir_, auth_file_);
+    throw;
+  }
+  // This process's clients (the check below, Qt, VTK) present the cookie.
+  ::setenv("XAUTHORITY", auth_file_.c_str(), 1);
   if (!usable(s.display)) {
     stop_server(s.pid);
+    restore_env("XAUTHORITY", previous_xauthority_);
+    remove_cookie_file(auth_dir_, auth_file_);
     throw DisplayError("Xvfb started on " + s.display +
                        " but it accepts no connection with GLX; install Mesa's software OpenGL "
                        "(`apt-get install libgl1-mesa-dri`), or set DISPLAY to a local X display");
@@ -207,12 +296,10 @@ OffscreenDisplay::OffscreenDisplay(Mode mode) {
 
 OffscreenDisplay::~OffscreenDisplay() {
   if (server_pid_ <= 0) return;
-  if (previous_display_) {
-    ::setenv("DISPLAY", previous_display_->c_str(), 1);
-  } else {
-    ::unsetenv("DISPLAY");
-  }
+  restore_env("DISPLAY", previous_display_);
+  restore_env("XAUTHORITY", previous_xauthority_);
   stop_server(server_pid_);
+  remove_cookie_file(auth_dir_, auth_file_);
 }
 
 }  // namespace redlab::gui

@@ -138,3 +138,13 @@ redlab_add_test(test_app_replay_dashboard_cli
   LIBS redlab::rig)
 target_compile_definitions(test_app_replay_dashboard_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
 add_dependencies(test_app_replay_dashboard_cli redlab)
+# -- gui command tests --
+# `redlab gui` without a display, and with --offscreen --screenshot (a private Xvfb; the PNG read
+# back with Qt's image reader).
+if(REDLAB_WITH_WINDOW)
+  redlab_add_test(test_app_gui_cli
+    SOURCES test_gui_cli.cpp
+    LIBS Qt5::Gui)
+  target_compile_definitions(test_app_gui_cli PRIVATE REDLAB_BINARY="$<TARGET_FILE:redlab>")
+  add_dependencies(test_app_gui_cli redlab)
+endif()

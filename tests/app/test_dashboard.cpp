@@ -372,6 +372,63 @@ TEST(Dashboard, AFailedComponentAndLongLogLinesStayInTheirRows) {
   EXPECT_EQ(rows.back(), "  " + std::string(78, 'x'));
 }
 
+// Issue 8 §5: a loss names its cause, so that a student knows whether it is the PC or the rig. The
+// figures are rig::ReaderTiming's as the reader publishes them; the words are rig::loss_cause_text's.
+TEST(Dashboard, LostSetsWithALateReaderBlameThisPcAndSayHowFarBehindItFell) {
+  Bench b("n4-octa");
+  b.snap.link.sequence_gaps = 1;
+  b.snap.link.sets_missed = 120;
+  b.snap.sample.reader.lag_at_loss_us = 40'400;  // shown rounded to whole ms
+  b.snap.sample.reader.lag_max_us = 40'400;
+  const TerminalModel t = b.draw(80, 24);
+  EXPECT_EQ(t.wraps, 0);
+  EXPECT_EQ(t.scrolls, 0);
+  const std::vector<std::string> rows = t.rows();
+  EXPECT_GE(row_starting(rows, "link  lost 120"), 0) << joined(rows);
+  EXPECT_GE(row_starting(rows, "    sets lost: this PC is overloaded (the reader fell 40 ms behind)"), 0)
+      << joined(rows);
+  EXPECT_EQ(row_containing(rows, "skipped"), -1) << joined(rows);
+}
+
+TEST(Dashboard, LostSetsWithDamagedFramesAndAReaderOnTimeBlameTheLinkNotThePc) {
+  Bench b("n4-octa");
+  b.snap.link.crc_errors = 3;
+  b.snap.link.sequence_gaps = 3;
+  b.snap.link.sets_missed = 3;
+  b.snap.sample.reader.lag_at_loss_us = 300;  // 0.3 ms: on time
+  b.data.simulated = false;
+  const std::vector<std::string> rows = b.draw(100, 30).rows();
+  EXPECT_GE(row_starting(rows, "    sets lost: the link damaged frames (crc errors 3, malformed 0, oversize 0)"), 0)
+      << joined(rows);
+  EXPECT_EQ(row_containing(rows, "overloaded"), -1) << joined(rows);
+}
+
+TEST(Dashboard, GapsWithNothingDamagedAndTheReaderOnTimeBlameTheSenderAndNoLossSaysNothing) {
+  Bench b("n4-octa");
+  EXPECT_EQ(row_containing(b.draw(100, 30).rows(), "sets lost:"), -1);
+  b.snap.link.sequence_gaps = 1;
+  b.snap.link.sets_missed = 7;
+  b.data.simulated = false;
+  EXPECT_GE(row_starting(b.draw(100, 30).rows(), "    sets lost: the board skipped them while the reader was on time"),
+            0);
+  b.data.simulated = true;
+  EXPECT_GE(row_starting(b.draw(100, 30).rows(), "    sets lost: the simulated rig skipped them"), 0);
+}
+
+TEST(Dashboard, TheLinkCountersSayWhichSchedulingTheReaderGotAndItsLag) {
+  Bench b("n4-octa");
+  b.snap.sample.reader.scheduling = {rig::ReaderPriority::kRealtime, 1, 10, 0};  // SCHED_FIFO is 1 on Linux
+  b.snap.sample.reader.lag_us = 120;
+  b.snap.sample.reader.lag_max_us = 2'345;
+  std::vector<std::string> rows = b.draw(160, 48).rows();
+  EXPECT_GE(row_starting(rows, "    reader real-time (SCHED_FIFO 10), 0.1 ms behind (at most 2.3 ms)"), 0)
+      << joined(rows);
+  b.snap.sample.reader.scheduling = {rig::ReaderPriority::kNotPermitted, 0, 0, 1};
+  rows = b.draw(160, 48).rows();
+  EXPECT_GE(row_starting(rows, "    reader normal priority (no RLIMIT_RTPRIO; see app/docs/run.md)"), 0)
+      << joined(rows);
+}
+
 TEST(Dashboard, FitWidthCountsCellsNotBytesAndKeepsColoursOff) {
   EXPECT_EQ(display_width("f_x m/s²"), 8);
   EXPECT_EQ(display_width("\x1b[1mFDI\x1b[0m ←/→"), 7);

@@ -184,19 +184,103 @@ bool since_isolation(const std::string& out, const std::string& name, double& rm
   return true;
 }
 
-TEST(RunCli, HeadlessBiasStepOnSensorTwoIsIsolatedWithoutLosses) {
+/// The counter NAME of the summary's "link: frames F  …  gaps G (missed M)  …" line; -1 if absent.
+long long run_link_counter(const std::string& out, const std::string& name) {
+  std::smatch line;
+  if (!std::regex_search(out, line, std::regex(R"((^|\n)link: ([^\n]*))"))) {
+    return -1;
+  }
+  const std::string fields = "  " + line[2].str();
+  std::smatch m;
+  if (!std::regex_search(fields, m, std::regex("(  | \\()" + name + " (\\d+)"))) {
+    return -1;
+  }
+  return std::stoll(m[2]);
+}
+
+/// The summary's "lost samples: L"; -1 if absent.
+long long run_lost_samples(const std::string& out) {
+  std::smatch m;
+  return std::regex_search(out, m, std::regex(R"((^|\n)lost samples: (\d+)\n)")) ? std::stoll(m[2]) : -1;
+}
+
+/// What a run promises on a loaded machine as well: it may lose sample sets, never uncounted.
+/// Every set the board numbered while the run listened (the frames decoded, the sequence numbers
+/// their gaps skipped, the CAN sets that lost a frame) went through the estimators or is in
+/// "lost samples" (LinkStats::sets_lost: missed + incomplete + ring overflows + rejected +
+/// discarded; the summary is taken after the pipeline drained its ring). And exit 1 is exactly
+/// "samples were lost" when no command failed (app/docs/run.md, "Exit status"). Returns the loss.
+long long expect_every_set_processed_or_lost(const std::string& out, int exit_code) {
+  const long long frames = run_link_counter(out, "frames");
+  const long long missed = run_link_counter(out, "missed");
+  const long long incomplete = run_link_counter(out, "incomplete");
+  const long long processed = run_link_counter(out, "processed");
+  const long long lost = run_lost_samples(out);
+  EXPECT_GE(frames, 0) << out;
+  EXPECT_GE(missed, 0) << out;
+  EXPECT_GE(incomplete, 0) << out;
+  EXPECT_GT(processed, 0) << out;
+  EXPECT_GE(lost, 0) << out;
+  EXPECT_EQ(run_link_counter(out, "restarts"), 0) << out;  // one board run: numbers only go up
+  EXPECT_EQ(processed + lost, frames + missed + incomplete) << out;
+  EXPECT_EQ(exit_code, lost > 0 ? 1 : 0) << out;
+  return lost;
+}
+
+/// True once `out` holds a headless status line ("t = T s  sets N  lost …") with N > 0: the run
+/// streams. T is whenever the run's loop got round to it after each second: 1.0 unloaded, 1.1 or
+/// later on a loaded machine, so waiting for the text "t =  1.0 s" could wait for ever.
+bool run_is_streaming(const std::string& out) {
+  static const std::regex re(R"((^|\n)t = +[0-9]+\.[0-9] s  sets [1-9])");
+  return std::regex_search(out, re);
+}
+
+TEST(RunCli, HeadlessBiasStepOnSensorTwoIsIsolatedAndEveryLostSetIsCounted) {
   Process p({"run", "--no-dashboard", "--duration", "4", "--at", "1.5:fault 2 bias-step 2.0"});
   // 4 s of run plus start-up (the child binds, the bank trains its net): 60 s is a hang.
   ASSERT_TRUE(p.wait_exit(60s)) << p.out << p.err;
-  EXPECT_EQ(p.exit_code(), 0) << p.out << p.err;
-  EXPECT_NE(p.out.find("lost samples: 0\n"), std::string::npos) << p.out;
+  // Unloaded nothing is lost (exit 0); a loaded machine may lose sets, which must be counted
+  // (and then make the exit 1): the isolation below is the claim, zero loss is not.
+  const long long lost = expect_every_set_processed_or_lost(p.out, p.exit_code());
   EXPECT_NE(p.out.find("isolated: S2\n"), std::string::npos) << p.out;
-  EXPECT_NE(p.out.find("fault 2 bias-step 2.0 (simulated rig): ok"), std::string::npos) << p.out;
-  // The isolation comes after the injection.
+  // The isolation comes after the injection, and promptly after the fault took effect. When the
+  // command reaches the child depends on the scheduler, so "promptly" is measured from the log
+  // line of the rig's reply (sent once the fault is applied, so after its effect began): the
+  // isolation is 2 samples (20 ms) after the effect, plus however far the reader lags behind the
+  // board (milliseconds; a few hundred on a loaded machine). 1 s covers that, and is still far
+  // below the end of the run.
+  std::smatch reply;
+  ASSERT_TRUE(std::regex_search(p.out, reply, std::regex(R"((^|\n)t = ([0-9.]+) s: fault 2 bias-step 2.0 \(simulated rig\): ok)")))
+      << p.out;
   std::smatch m;
   ASSERT_TRUE(std::regex_search(p.out, m, std::regex(R"(fdi event: t = ([0-9.]+) s isolated S2)"))) << p.out;
-  EXPECT_GE(std::stod(m[1]), 1.5);
-  EXPECT_LT(std::stod(m[1]), 2.5);
+  const double t_isolated = std::stod(m[1]);
+  EXPECT_GE(t_isolated, 1.5);
+  EXPECT_LT(t_isolated, std::stod(reply[2]) + 1.0) << p.out;
+  std::smatch summary;
+  ASSERT_TRUE(std::regex_search(p.out, summary, std::regex(R"((^|\n)summary: ([0-9.]+) s, )"))) << p.out;
+  // Sets due from the isolation to the end at 100 Hz (unloaded: 1.53 s to 4.0 s, 247 due,
+  // n = 245). The error figures count only sets with the table's truth at rest; a loaded machine
+  // leaves more sets without it (a late table status), and those are no error sample either.
+  const double due_after = 100.0 * (std::stod(summary[2]) - t_isolated);
+  std::smatch truth;
+  ASSERT_TRUE(std::regex_search(p.out, truth, std::regex(R"(errors against the table's truth, over (\d+) samples with the table at rest)")))
+      << p.out;
+  const long long at_rest = std::stoll(truth[1]);
+  const long long processed = run_link_counter(p.out, "processed");
+  const long long without_truth = processed - at_rest;
+  ASSERT_GE(without_truth, 0) << p.out;
+  // Sets processed before the fault existed: the last status line printed before the rig's
+  // reply came (the reply follows the command, which follows the status line's count).
+  long long before_fault = -1;
+  {
+    const std::string head = p.out.substr(0, static_cast<std::size_t>(reply.position(0)));
+    static const std::regex status_line(R"((^|\n)t = +[0-9]+\.[0-9] s  sets (\d+))");
+    for (auto it = std::sregex_iterator(head.begin(), head.end(), status_line); it != std::sregex_iterator(); ++it) {
+      before_fault = std::stoll((*it)[2]);
+    }
+  }
+  ASSERT_GE(before_fault, 0) << "no status line before the fault\n" << p.out;
   // After the exclusion, the estimators that use every working channel are back to noise
   // level. The channel noise is σ = 0.0096 m/s² rms (ADXL-203: 110 µg/√Hz through its 50 Hz
   // filter). The half-octahedron is isotropic, NᵀN = (8/3)·I; without one dual sensor (two
@@ -210,7 +294,19 @@ TEST(RunCli, HeadlessBiasStepOnSensorTwoIsIsolatedWithoutLosses) {
     long n = 0;
     ASSERT_TRUE(since_isolation(p.out, name, rms, n)) << name << "\n" << p.out;
     EXPECT_LT(rms, 0.05) << name;
-    EXPECT_GT(n, 200) << name;  // 2.5 s at 100 Hz after the isolation, with the table at rest
+    // n counts the sets processed after the isolation, and none before it: every set due in
+    // that time is in n, lost (each in `lost`), processed without the truth at rest (at most
+    // `without_truth`, which includes the start-up's), or still unread when the run stopped
+    // (what the reader lagged behind at the end: 20 sets = 200 ms is generous). The isolation's
+    // time is when its set was read, so a reader lagging behind makes `due_after` smaller, never
+    // larger. And n holds none of the sets processed before the fault.
+    EXPECT_GE(static_cast<double>(n + lost + without_truth), due_after - 20.0) << name << "\n" << p.out;
+    EXPECT_LE(n, processed - before_fault) << name << "\n" << p.out;
+    EXPECT_LE(n, at_rest) << name;
+    // Enough samples for the rms bound to mean something: 20 give the rms a relative standard
+    // error of 1/√(2·20) = 16 %, so 0.05 m/s² is some 20 SE above 0.012 and the faulty 1.06 far
+    // beyond. Unloaded n is about 245; a stall of two seconds would still leave this many.
+    EXPECT_GE(n, 20) << name << "\n" << p.out;
   }
   EXPECT_TRUE(p.err.find("redlab run:") == std::string::npos) << p.err;
   // The summary's header names the software and the simulated rig's seed (default 1).
@@ -326,21 +422,24 @@ TEST(RunCli, ABoardThatSendsNoValidSampleSetEndsTheRunWithExitThreeSayingWhatToC
 // healthy sensor within 20 ms. With it, no healthy sensor is isolated in 3 s (6000 samples), and
 // a 10σ bias step (0.1 m/s²) is still isolated, on the right sensor.
 TEST(RunCli, AtTwoKilohertzNoHealthySensorIsIsolatedAndASmallBiasStillIs) {
+  // 2 kHz is where a loaded machine loses sets (the reader falls behind); that is counted and
+  // makes the exit 1, and it is not what this test is about: the isolations are.
   Process quiet({"run", "--no-dashboard", "--duration", "3", "--rate", "2000"});
   ASSERT_TRUE(quiet.wait_exit(60s)) << quiet.out << quiet.err;
-  EXPECT_EQ(quiet.exit_code(), 0) << quiet.out << quiet.err;
+  expect_every_set_processed_or_lost(quiet.out, quiet.exit_code());
   EXPECT_NE(quiet.out.find("isolated: none\n"), std::string::npos) << quiet.out;
-  EXPECT_NE(quiet.out.find("lost samples: 0\n"), std::string::npos) << quiet.out;
 
   Process faulty({"run", "--no-dashboard", "--duration", "3", "--rate", "2000", "--at", "1.5:fault 3 bias-step 0.1"});
   ASSERT_TRUE(faulty.wait_exit(60s)) << faulty.out << faulty.err;
-  EXPECT_EQ(faulty.exit_code(), 0) << faulty.out << faulty.err;
+  expect_every_set_processed_or_lost(faulty.out, faulty.exit_code());
+  EXPECT_NE(faulty.out.find("fault 3 bias-step 0.1 (simulated rig): ok"), std::string::npos) << faulty.out;
   EXPECT_NE(faulty.out.find("isolated: S3\n"), std::string::npos) << faulty.out;
 }
 
 TEST(RunCli, HeadlessStopsTheChildOnSigtermAndExitsInterrupted) {
   Process p({"run", "--no-dashboard"});
-  ASSERT_TRUE(p.wait_for([&] { return p.out.find("t =  1.0 s") != std::string::npos; }, 60s)) << p.out << p.err;
+  // Wait until it streams (start-up takes seconds under load; 60 s is a hang).
+  ASSERT_TRUE(p.wait_for([&] { return run_is_streaming(p.out); }, 60s)) << p.out << p.err;
   const pid_t sim = sim_pid_in(p.out);
   ASSERT_GT(sim, 0) << p.out;
   kill(p.pid(), SIGTERM);
@@ -352,7 +451,7 @@ TEST(RunCli, HeadlessStopsTheChildOnSigtermAndExitsInterrupted) {
 
 TEST(RunCli, ChildThatDiesIsReportedAndTheRunExitsThree) {
   Process p({"run", "--no-dashboard", "--duration", "60"});
-  ASSERT_TRUE(p.wait_for([&] { return p.out.find("t =  1.0 s") != std::string::npos; }, 60s)) << p.out << p.err;
+  ASSERT_TRUE(p.wait_for([&] { return run_is_streaming(p.out); }, 60s)) << p.out << p.err;
   const pid_t sim = sim_pid_in(p.out);
   ASSERT_GT(sim, 0);
   kill(sim, SIGKILL);
@@ -418,15 +517,16 @@ TEST(RunCli, HelpListsTheFaultKindsTheParserTakesAndEveryDashboardKey) {
   std::smatch m;
   ASSERT_TRUE(std::regex_search(refused.err, m, std::regex(R"(unknown fault kind 'wobble'; use one of ([^\n]+))")))
       << refused.err;
-  EXPECT_NE(help.out.find("Fault kinds, for --at \"T:fault SENSOR KIND [VALUE]\" (the simulated rig only):\n  " +
+  EXPECT_NE(help.out.find("Fault kinds, for --at \"T:fault SENSOR KIND [VALUE]\" (the simulated rig; with --rig FILE, "
+                          "software faults on the board's readings):\n  " +
                           m[1].str() + "\n"),
             std::string::npos)
       << help.out;
   // Every key of run.md's table, with what it does.
   for (const char* key : {"  ←     roll", "  →     roll", "  ↑     pitch", "  ↓     pitch", "  h     home",
                           "  s     stop", "  e     latch the table's emergency stop", "  r     reset",
-                          "  1-9   select a sensor", "  f     simulated rig: clear the selected sensor, then inject",
-                          "  c     simulated rig: clear", "  a     re-admit the selected sensor",
+                          "  1-9   select a sensor", "  f     clear the selected sensor, then inject",
+                          "  c     clear the selected sensor's faults, simulated or software", "  a     re-admit the selected sensor",
                           "  A     re-admit every excluded sensor", "  p     show or hide the readings panel",
                           "  n     with --record: type a note", "  q     quit"}) {
     EXPECT_NE(help.out.find(std::string("\n") + key), std::string::npos) << "no '" << key << "' in:\n" << help.out;
@@ -470,13 +570,37 @@ TEST(RunCli, RigFileRunsAgainstASeparatelyStartedSimAndExecutesTableCommands) {
   EXPECT_NE(p.out.find("move 40 0: roll 40° is outside the limits of rig 'cli-bench'"), std::string::npos) << p.out;
   EXPECT_NE(p.out.find("commands: 3 sent, 1 failed"), std::string::npos) << p.out;
   EXPECT_NE(p.out.find("lost samples: 0\n"), std::string::npos) << p.out;
-  {
-    // Faults are injected in the simulator; a rig file's bench takes table commands only.
-    Process q({"run", "--rig", rig_path, "--no-dashboard", "--at", "1:fault 1 stuck"});
-    ASSERT_TRUE(q.wait_exit(30s));
-    EXPECT_EQ(q.exit_code(), 2);
-    EXPECT_NE(q.err.find("with --rig FILE only table commands"), std::string::npos) << q.err;
-  }
+  std::remove(rig_path.c_str());
+  kill(sim.pid(), SIGTERM);
+  EXPECT_TRUE(sim.wait_exit(15s));
+}
+
+// With --rig FILE the fault commands act on the board's readings in software (the board here is a
+// separately started `redlab sim`, which is never told of the fault): a sensor stuck at 2 s holds
+// its reading while the table rolls 10° at 2.5 s, 1.7 m/s² away from the truth on a 45° axis of
+// the half-octahedron, and the detector isolates it; the run's log marks the fault as software.
+TEST(RunCli, RigFileRunTakesFaultsAsSoftwareFaultsOnTheBoardsReadingsAndIsolatesTheSensor) {
+  const std::string dir = testing::TempDir();
+  const std::string link = dir + "run_cli_soft_board_" + std::to_string(getpid());
+  Process sim({"sim", "--modbus-port", "0", "--rate", "100", "--link", link});
+  std::smatch m;
+  ASSERT_TRUE(sim.wait_for([&] { return sim.out.find("ready\n") != std::string::npos; }, 30s)) << sim.out << sim.err;
+  ASSERT_TRUE(std::regex_search(sim.out, m, std::regex(R"(modbus-tcp: 127\.0\.0\.1:(\d+))"))) << sim.out;
+  const std::string rig_path = dir + "run_cli_soft_rig_" + std::to_string(getpid()) + ".toml";
+  std::ofstream(rig_path) << "name = \"soft-bench\"\nblock = \"n4-octa\"\n[sensor_board]\ntransport = \"serial\"\n"
+                          << "device = \"" << link << "\"\nmodel = \"adxl203\"\nrate_hz = 100\n"
+                          << "[table]\nmodbus = \"tcp\"\nhost = \"127.0.0.1\"\nport = " << m[1].str() << "\n";
+  Process p({"run", "--rig", rig_path, "--no-dashboard", "--duration", "5", "--at", "0.1:home", "--at",
+             "2:fault 3 stuck", "--at", "2.5:move 10 0 20"});
+  ASSERT_TRUE(p.wait_exit(60s)) << p.out << p.err;
+  EXPECT_EQ(p.exit_code(), 0) << p.out << p.err;
+  EXPECT_TRUE(std::regex_search(p.out, std::regex(R"(t = 2\.\d\d s: fault 3 stuck: software fault on the board's )"
+                                                  R"(readings: S3 stuck, from the next sample set \(ok\))")))
+      << p.out;
+  EXPECT_NE(p.out.find("isolated: S3\n"), std::string::npos) << p.out;
+  EXPECT_NE(p.out.find("source: rig soft-bench"), std::string::npos) << p.out;
+  // The simulator was not asked: it reports no fault of its own.
+  EXPECT_EQ(sim.out.find("fault 3"), std::string::npos) << sim.out;
   std::remove(rig_path.c_str());
   kill(sim.pid(), SIGTERM);
   EXPECT_TRUE(sim.wait_exit(15s));

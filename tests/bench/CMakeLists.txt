@@ -47,3 +47,15 @@ add_executable(bench_replay bench_replay.cpp)
 target_link_libraries(bench_replay PRIVATE redlab::rig fmt::fmt benchmark::benchmark)
 target_include_directories(bench_replay PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
 redlab_set_warnings(bench_replay)
+# -- window: frame rate and sample-to-screen latency of the 3D view and the live charts at 2 kHz,
+# against the same scene with the charts hidden (a private Xvfb, software rendering) --
+if(REDLAB_WITH_WINDOW)
+  add_executable(bench_window bench_window.cpp)
+  target_link_libraries(bench_window PRIVATE redlab::window redlab::gui redlab::rig benchmark::benchmark)
+  redlab_set_warnings(bench_window)
+endif()
+# -- reader: the live pipeline's reader wake-up latency on a pty, idle vs CPU hog, SCHED_OTHER vs
+# SCHED_FIFO, against an idle normal-priority baseline in the same run; the pty's buffer --
+add_executable(bench_reader_wakeup bench_reader_wakeup.cpp)
+target_link_libraries(bench_reader_wakeup PRIVATE redlab::rig redlab::estimators util benchmark::benchmark)
+redlab_set_warnings(bench_reader_wakeup)

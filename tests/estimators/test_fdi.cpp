@@ -466,5 +466,123 @@ TEST(FdiDrift, SlowRampIsCaughtByCusumLongBeforeTheInstantaneousTest) {
   EXPECT_GE(correctly_isolated, kRampTrials * 97 / 100);
 }
 
+
+// ---- changing p_fa while running ----
+
+/// Instantaneous alarms over `samples` fault-free samples (at `f_inB`).
+long count_instant_alarms(FaultDetector& det, test::ChannelSimulator& sim, const Vec3& f_inB, long samples) {
+  long instant = 0;
+  for (long k = 0; k < samples; ++k) {
+    instant += det.update(sim.readings(f_inB)).instant_alarm ? 1 : 0;
+  }
+  return instant;
+}
+
+TEST(FdiSetFalseAlarm, TheInstantaneousRateFollowsEachNewPfa) {
+  const Block block = make_preset("n6-cone");
+  const MatNN R = test::spread_correlated_R(block.channel_count());
+  FaultDetector det(block, R);  // p_fa = 1e-3
+  test::ChannelSimulator sim(block, R, 4343);
+  std::mt19937_64 rng(17);
+  const Vec3 f_inB = random_truth(rng);
+  (void)count_instant_alarms(det, sim, f_inB, 1000);
+  // The χ² test looks at one sample at a time, whatever the detector's state, and fault-free
+  // samples are independent: the count over N samples is binomial(N, p_fa), sd √(N·p(1−p)).
+  // 4.5 sd either way (a chance of 7·10⁻⁶ per check on a correct detector). The old rate is 10
+  // times off in both steps (50 vs 500, 1000 vs 200), far outside either band.
+  for (const auto& [p_fa, samples] : {std::pair{1e-2, 50000L}, std::pair{2e-3, 100000L}}) {
+    SCOPED_TRACE(p_fa);
+    det.set_false_alarm_probability(p_fa);
+    EXPECT_EQ(det.options().p_fa, p_fa);
+    const long instant = count_instant_alarms(det, sim, f_inB, samples);
+    const double n = static_cast<double>(samples);
+    const double expected = n * p_fa;  // 500 (sd 22), then 200 (sd 14)
+    EXPECT_NEAR(static_cast<double>(instant), expected, 4.5 * std::sqrt(n * p_fa * (1.0 - p_fa)));
+    EXPECT_EQ(det.mask(), block.all_channels());
+  }
+}
+
+TEST(FdiSetFalseAlarm, ThresholdsAreTheConstructorsForTheNewPfaAndTheCusumRatioIsKept) {
+  const Block block = make_preset("n4-octa");
+  const MatNN R = equal_noise(block.channel_count());
+  const FdiOptions defaults;
+  FaultDetector det(block, R, defaults);
+  for (const double p_fa : {1e-2, 1e-4, 1e-6, 1e-7}) {
+    SCOPED_TRACE(p_fa);
+    det.set_false_alarm_probability(p_fa);
+    FdiOptions opt;
+    opt.p_fa = p_fa;
+    opt.cusum_rate = defaults.cusum_rate / defaults.p_fa * p_fa;  // one tenth of p_fa
+    const FaultDetector fresh(block, R, opt);
+    EXPECT_EQ(det.chi2_threshold(), fresh.chi2_threshold());
+    EXPECT_EQ(det.chi2_threshold(), stats::chi2_threshold(p_fa, det.parity().dim()));
+    EXPECT_EQ(det.cusum_threshold(), fresh.cusum_threshold());
+    EXPECT_EQ(det.options().cusum_rate, opt.cusum_rate);
+    EXPECT_EQ(det.isolation_threshold(1), fresh.isolation_threshold(1));
+    // The result reports the probability with its threshold.
+    const FdiResult r = det.update(block.N() * Vec3(0.0, 0.0, kGravity));
+    EXPECT_EQ(r.p_fa, p_fa);
+    EXPECT_EQ(r.threshold, fresh.chi2_threshold());
+  }
+  // χ²_5 at 10⁻⁴ is 25.74 (tables): the figure the session reports for the octahedron.
+  det.set_false_alarm_probability(1e-4);
+  EXPECT_NEAR(det.chi2_threshold(), 25.745, 0.001);
+}
+
+TEST(FdiSetFalseAlarm, RestartsDetectionButKeepsTheMaskAndTheExcludedSensors) {
+  const Block block = make_preset("n6-cone");
+  const MatNN R = equal_noise(6);
+  FaultDetector det(block, R);
+  test::ChannelSimulator sim(block, R, 34);
+  const Vec3 f_inB(0.3, -0.2, kGravity);
+  const RunResult first = run_with_bias(det, sim, f_inB, {{2, kLargeFault_mps2}}, 20);
+  ASSERT_TRUE(first.isolated);
+  // An open alarm (a one-sample glitch on another channel) is dropped by the change.
+  VecN y = sim.readings(f_inB);
+  y(0) += 30.0 * kSigma_mps2;
+  ASSERT_EQ(det.update(y).state, FdiState::kAlarm);
+  det.set_false_alarm_probability(1e-5);
+  EXPECT_EQ(det.state(), FdiState::kMonitoring);
+  EXPECT_EQ(det.mask(), block.all_channels().minus(block.channels_of(2)));
+  ASSERT_EQ(det.excluded_sensors().size(), 1U);
+  EXPECT_EQ(det.excluded_sensors()[0], 2);
+  FdiOptions opt;
+  opt.p_fa = 1e-5;
+  EXPECT_EQ(det.chi2_threshold(), FaultDetector(block, R, opt, det.mask()).chi2_threshold());
+  // A fault that persists raises the alarm again under the new threshold and is isolated.
+  const RunResult second = run_with_bias(det, sim, f_inB, {{2, kLargeFault_mps2}, {4, kLargeFault_mps2}}, 20);
+  ASSERT_TRUE(second.isolated);
+  EXPECT_EQ(second.last.isolated_sensor, 4);
+}
+
+TEST(FdiSetFalseAlarm, AValueOutsideZeroToOneIsRefusedByNameAndChangesNothing) {
+  const Block block = make_preset("n6-cone");
+  const MatNN R = equal_noise(6);
+  FaultDetector det(block, R);
+  const double before = det.chi2_threshold();
+  for (const double p_fa : {0.0, 1.0, -1e-3, std::numeric_limits<double>::quiet_NaN()}) {
+    try {
+      det.set_false_alarm_probability(p_fa);
+      ADD_FAILURE() << "p_fa " << p_fa << " was accepted";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("p_fa"), std::string::npos) << e.what();
+    }
+    EXPECT_EQ(det.options().p_fa, 1e-3);
+    EXPECT_EQ(det.chi2_threshold(), before);
+  }
+  // A CUSUM rate of 0.5 with p_fa = 1e-3 (500 times p_fa) cannot follow p_fa = 0.01: it would be 5.
+  FdiOptions opt;
+  opt.cusum_rate = 0.5;
+  FaultDetector wide(block, R, opt);
+  try {
+    wide.set_false_alarm_probability(0.01);
+    ADD_FAILURE() << "a cusum_rate of 5 was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("cusum_rate = 5"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(wide.options().p_fa, 1e-3);
+  EXPECT_EQ(wide.options().cusum_rate, 0.5);
+}
+
 }  // namespace
 }  // namespace redlab::estimators

@@ -52,5 +52,32 @@ TEST(FdiAllocations, ThousandUpdatesThroughAlarmIsolationAndExclusionAllocateNot
   }
 }
 
+
+// The operator's p_fa change (fdi.hpp) is applied on the live pipeline's processing thread
+// between two sample sets: the setter, and the updates after it, must not allocate either.
+TEST(FdiAllocations, ChangingTheFalseAlarmProbabilityAllocatesNothing) {
+  const Block block = make_preset("n4-octa");
+  const MatNN R = test::spread_correlated_R(block.channel_count());
+  FaultDetector det(block, R);
+  test::ChannelSimulator sim(block, R, 6);
+  std::vector<VecN> readings;
+  readings.reserve(kUpdates);
+  for (int k = 0; k < kUpdates; ++k) {
+    readings.push_back(sim.readings(Vec3(0.2, -0.1, kGravity)));
+  }
+  const double before = det.chi2_threshold();
+  int alarms = 0;
+  const test::AllocationScope scope;
+  for (int k = 0; k < kUpdates; ++k) {
+    if (k % 100 == 0) {
+      det.set_false_alarm_probability(k % 200 == 0 ? 0.05 : 1e-6);  // 0.05: alarms do happen
+    }
+    alarms += det.update(readings[static_cast<std::size_t>(k)]).instant_alarm ? 1 : 0;
+  }
+  EXPECT_EQ(scope.count(), 0U);
+  EXPECT_NE(det.chi2_threshold(), before);
+  EXPECT_GE(alarms, 1);
+}
+
 }  // namespace
 }  // namespace redlab::estimators

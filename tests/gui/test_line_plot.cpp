@@ -185,6 +185,70 @@ TEST_F(LinePlotTest, RisingSeriesClimbsAndCrossesTheFlatOneWhereTheDataSay) {
   EXPECT_NEAR((row1 + row3) / 2.0, flat_row, 4.0);
 }
 
+TEST_F(LinePlotTest, ErrorBarsSpanPlusMinusOneStandardErrorWhereGiven) {
+  // A flat series at y = 2 with a bar of ± 1 at x = 5 only, and a second flat series at y = 0
+  // without bars, so the y axis spans about 0..3 and one y unit is a known number of rows.
+  LinePlot p;
+  p.title = "Error bars";
+  p.x_label = "x (s)";
+  p.y_label = "y (m/s²)";
+  PlotSeries barred{"barred", range(11), std::vector<double>(11, 2.0)};
+  barred.y_se.assign(11, kNaN);
+  barred.y_se[5] = 1.0;
+  PlotSeries floor{"floor", range(11), std::vector<double>(11, 0.0)};
+  p.series = {barred, floor};
+  const fs::path file = dir_ / "bars.png";
+  write_png(p, file, kW, kH);
+  const Image img = read_png(file);
+
+  const Region plot_rows{0, kH / 5, kW, kH};
+  const auto cols = columns_with(img, plot_rows, is_colour(1));
+  ASSERT_GT(cols.size(), static_cast<std::size_t>(kW / 2));
+  const int left = cols.front();
+  const int right = cols.back();
+  auto col_at = [&](double x) { return left + static_cast<int>(std::lround((right - left) * x / 10.0)); };
+  // Rows per y unit, from the two flat lines (y = 2 and y = 0) away from the bar.
+  const double row_y2 = mean_row(img, col_at(2.5), plot_rows.row0, kH, is_colour(0));
+  const double row_y0 = mean_row(img, col_at(2.5), plot_rows.row0, kH, is_colour(1));
+  ASSERT_FALSE(std::isnan(row_y2));
+  ASSERT_FALSE(std::isnan(row_y0));
+  const double rows_per_unit = (row_y0 - row_y2) / 2.0;
+  ASSERT_GT(rows_per_unit, 50.0);
+
+  auto extent = [&](int centre) {  // rows covered by series 0's colour within ±2 columns
+    int top = kH;
+    int bottom = -1;
+    for (int col = centre - 2; col <= centre + 2; ++col) {
+      for (int row = 0; row < kH; ++row) {  // the legend is at the right, away from these columns
+        if (is_colour(0)(img.at(col, row))) {
+          top = std::min(top, row);
+          bottom = std::max(bottom, row);
+        }
+      }
+    }
+    return bottom - top;
+  };
+  // At x = 5 the bar reaches 1 unit above and below the line (2 units, less antialiasing at its
+  // ends); where no standard error is given only the line's width is drawn.
+  EXPECT_NEAR(extent(col_at(5.0)), 2.0 * rows_per_unit, 6.0);
+  EXPECT_LT(extent(col_at(3.5)), 8);
+  EXPECT_LT(extent(col_at(6.5)), 8);
+}
+
+TEST_F(LinePlotTest, RefusesStandardErrorsThatDoNotMatchThePoints) {
+  LinePlot p = rising_and_flat();
+  p.series[0].y_se = {0.1, 0.2};
+  const fs::path file = dir_ / "bad-se.png";
+  try {
+    write_png(p, file, kW, kH);
+    FAIL() << "expected a PlotError";
+  } catch (const PlotError& e) {
+    EXPECT_NE(std::string(e.what()).find("'rising') has 11 y values but 2 standard errors"), std::string::npos)
+        << e.what();
+  }
+  EXPECT_FALSE(fs::exists(file));
+}
+
 TEST_F(LinePlotTest, TitleAndAxisLabelsAreDrawnInTheirBands) {
   LinePlot with = rising_and_flat();
   LinePlot without = with;

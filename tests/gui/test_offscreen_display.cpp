@@ -1,6 +1,8 @@
 // The private X display: started when DISPLAY is missing or unusable, shared when one exists,
-// gone (process reaped, DISPLAY restored) afterwards; and write_png with DISPLAY unset.
+// gone (process reaped, DISPLAY restored) afterwards; its own auth cookie, which a client must
+// present to connect; and write_png with DISPLAY unset.
 #include <signal.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -14,6 +16,9 @@
 
 #include "redlab/gui/line_plot.hpp"
 #include "redlab/gui/offscreen_display.hpp"
+
+// Last: Xlib defines macros (None, Bool, Status) that GTest's headers would trip over.
+#include <X11/Xlib.h>
 
 namespace fs = std::filesystem;
 using redlab::gui::DisplayError;
@@ -57,6 +62,7 @@ class OffscreenDisplayTest : public ::testing::Test {
   void SetUp() override {
     saved_display_ = env("DISPLAY");
     saved_path_ = env("PATH");
+    saved_xauthority_ = env("XAUTHORITY");
     ::unsetenv("DISPLAY");
     dir_ = fs::temp_directory_path() / ("redlab-gui-display-" + std::to_string(::getpid()));
     fs::create_directories(dir_);
@@ -64,6 +70,7 @@ class OffscreenDisplayTest : public ::testing::Test {
   void TearDown() override {
     set_env("DISPLAY", saved_display_);
     set_env("PATH", saved_path_);
+    set_env("XAUTHORITY", saved_xauthority_);
     std::error_code ec;
     fs::remove_all(dir_, ec);
   }
@@ -72,6 +79,7 @@ class OffscreenDisplayTest : public ::testing::Test {
   }
   std::optional<std::string> saved_display_;
   std::optional<std::string> saved_path_;
+  std::optional<std::string> saved_xauthority_;
   fs::path dir_;
 };
 
@@ -97,6 +105,64 @@ TEST_F(OffscreenDisplayTest, StartsAPrivateXvfbWhenThereIsNoDisplayAndStopsIt) {
   }
   EXPECT_FALSE(env("DISPLAY").has_value());
   EXPECT_TRUE(process_gone(pid));
+  EXPECT_TRUE(no_children());
+}
+
+/// Whether an X client with the current XAUTHORITY is admitted to `display`.
+bool client_admitted(const std::string& display) {
+  Display* dpy = XOpenDisplay(display.c_str());
+  if (dpy == nullptr) return false;
+  XCloseDisplay(dpy);
+  return true;
+}
+
+unsigned mode_of(const fs::path& p) {
+  struct stat st {};
+  return ::stat(p.c_str(), &st) == 0 ? static_cast<unsigned>(st.st_mode & 07777) : 0U;
+}
+
+TEST_F(OffscreenDisplayTest, ItsXvfbAdmitsOnlyClientsThatHoldItsOwnCookie) {
+  ::setenv("XAUTHORITY", (dir_ / "users-own-xauthority").c_str(), 1);
+  fs::path file;
+  {
+    OffscreenDisplay display(OffscreenDisplay::Mode::kAlways);
+    ASSERT_TRUE(display.started_server());
+    file = display.auth_file();
+    ASSERT_FALSE(file.empty());
+    EXPECT_EQ(env("XAUTHORITY"), file.string()) << "this process's clients present the cookie";
+    EXPECT_EQ(mode_of(file), 0600U) << "only its user can read the cookie";
+    EXPECT_EQ(mode_of(file.parent_path()), 0700U) << "in a private directory";
+    // MIT-MAGIC-COOKIE-1 entry: family (2) + address (2 + 0) + number (2 + 0) + name (2 + 18) + data (2 + 16).
+    EXPECT_EQ(fs::file_size(file), 2U + 2U + 2U + 2U + 18U + 2U + 16U);
+
+    EXPECT_TRUE(client_admitted(display.display())) << "with the cookie";
+    // Another user's client: no cookie (an Xauthority file that does not exist), then a file of
+    // its own with another cookie of the same size.
+    ::setenv("XAUTHORITY", (dir_ / "no-such-file").c_str(), 1);
+    EXPECT_FALSE(client_admitted(display.display())) << "without the cookie the server refuses";
+    const fs::path forged = dir_ / "forged";
+    {
+      std::string bytes;
+      std::FILE* in = std::fopen(file.c_str(), "rb");
+      ASSERT_NE(in, nullptr);
+      char buf[64];
+      const std::size_t n = std::fread(buf, 1, sizeof buf, in);
+      std::fclose(in);
+      bytes.assign(buf, n);
+      bytes.back() = static_cast<char>(bytes.back() ^ 0x5A);  // one byte of the cookie differs
+      std::FILE* out = std::fopen(forged.c_str(), "wb");
+      ASSERT_NE(out, nullptr);
+      std::fwrite(bytes.data(), 1, bytes.size(), out);
+      std::fclose(out);
+    }
+    ::setenv("XAUTHORITY", forged.c_str(), 1);
+    EXPECT_FALSE(client_admitted(display.display())) << "a wrong cookie is refused";
+    ::setenv("XAUTHORITY", file.c_str(), 1);
+    EXPECT_TRUE(client_admitted(display.display()));
+  }
+  EXPECT_FALSE(fs::exists(file)) << "the cookie is removed with the server";
+  EXPECT_FALSE(fs::exists(file.parent_path()));
+  EXPECT_EQ(env("XAUTHORITY"), (dir_ / "users-own-xauthority").string()) << "XAUTHORITY restored";
   EXPECT_TRUE(no_children());
 }
 

@@ -58,6 +58,11 @@ redlab_add_test(test_rig_study_file
 redlab_add_test(test_rig_session
   SOURCES test_component.cpp test_table_track.cpp test_session.cpp
   LIBS redlab::rig)
+# -- window: trace taps --
+# The trace tap of the window's charts on the in-process simulated rig at 2 kHz (trace_tap.hpp).
+redlab_add_test(test_rig_trace_tap
+  SOURCES test_trace_tap.cpp
+  LIBS redlab::rig)
 # -- calibration file --
 # Round trip, refusals with file:line:column, the block check, applying it (against the
 # simulator's truth), the session set-up and the rig file's key, the diff.
@@ -112,6 +117,12 @@ target_compile_definitions(test_rig_recorder PRIVATE RECORDER_DRIVER="$<TARGET_F
 redlab_add_test(test_rig_replay
   SOURCES test_replay.cpp
   LIBS redlab::rig SQLite::SQLite3 fmt::fmt)
+# -- replay controls --
+# A replay paused, resumed, sped up and sought (ReplayFeed's controls): nothing delivered while
+# paused, no gap or duplicate after, and the estimates of an unpaused run bit for bit.
+redlab_add_test(test_rig_replay_control
+  SOURCES test_replay_control.cpp
+  LIBS redlab::rig fmt::fmt)
 # -- report --
 # The session report's statistics on synthetic table programs with a known truth (positions found,
 # bias within k·SE of the truth, variance and SE against the closed form of the noise).
@@ -126,3 +137,14 @@ pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)
 redlab_add_test(test_rig_session_export
   SOURCES test_session_export.cpp
   LIBS redlab::rig SQLite::SQLite3 PkgConfig::MATIO)
+# -- software faults --
+# The simulator's fault kinds on a real board's counts (reading_faults.hpp) against counts of
+# known truth, and the SampleSource wrapper taking commands while another thread reads (faulted_source.hpp).
+redlab_add_test(test_rig_reading_faults
+  SOURCES test_reading_faults.cpp
+  LIBS redlab::rig)
+# -- reader: the live pipeline's reader under load: its lag behind the board, what a loss is put
+# down to, and the scheduling it reports (issue 8 §5) --
+redlab_add_test(test_rig_reader_timing
+  SOURCES test_reader_timing.cpp
+  LIBS redlab::rig)

@@ -10,11 +10,19 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <thread>
 
 #include <gtest/gtest.h>
 
+#include "redlab/estimators/stats.hpp"
+#include "redlab/rig/recorder.hpp"
+#include "redlab/rig/rig_file.hpp"
 #include "redlab/rig/session.hpp"
+#include "redlab/rig/session_file.hpp"
+#include "redlab/rig/session_replay.hpp"
 #include "redlab/rig/session_setup.hpp"
 #include "redlab/rig/table_controller.hpp"
 #include "redlab/rig/table_server.hpp"
@@ -325,9 +333,11 @@ TEST(Session, TheSensorsStreamWhileTheTableCannotBeReachedAndTheTableRecoversByI
   const CommandOutcome home = run_command(s, "home");
   EXPECT_EQ(home.status, CommandStatus::kRefused);
   EXPECT_NE(home.text.find("not connected"), std::string::npos) << home.text;
+  // A real board takes faults on its readings, in software (faulted_source.hpp), with the table down too.
   const CommandOutcome fault = run_command(s, "fault 1 stuck");
-  EXPECT_EQ(fault.status, CommandStatus::kRefused);
-  EXPECT_NE(fault.text.find("simulated rig"), std::string::npos) << fault.text;
+  EXPECT_EQ(fault.status, CommandStatus::kOk) << fault.text;
+  EXPECT_EQ(fault.text.rfind("software fault on the board's readings: S1 stuck", 0), 0U) << fault.text;
+  EXPECT_EQ(run_command(s, "clear").status, CommandStatus::kOk);
 
   // A table appears on that port: the Session brings the link up by itself.
   TableServerConfig tc;
@@ -417,6 +427,207 @@ TEST(Session, TheTruthFollowsTheSampleTimeWhenAnotherMasterMovesTheTable) {
   // sample's time, with the table polled every 50 ms: 0.05 … 0.21 m/s²).
   const ErrorStats& ls = v.error_all[static_cast<std::size_t>(estimators::BankEstimator::kLeastSquares)];
   EXPECT_LT(ls.max, 0.04) << "rms " << ls.rms() << " over " << ls.n;
+}
+
+
+// A rig file's board (the in-process simulated rig serving a pty and a Modbus TCP table, which the
+// Session does not know is simulated) takes `fault 2 bias-step 1.0` as a software fault on its
+// readings: the detector isolates S2, the outcome and the event log say what it was, the board
+// itself has no fault, and the recording holds the faulted sets, marked, which a replay
+// reproduces to the same isolation.
+TEST(Session, ARigFilesBoardTakesASoftwareFaultOnItsReadingsMarkedAsSuchAndTheDetectorIsolatesTheSensor) {
+  SimRigConfig rc;
+  rc.modbus_port = 0;
+  rc.rate_Hz = 200.0;
+  rc.seed = 13;
+  rc.table.start_homed = true;
+  SimulatedRig board(rc);
+  board.start();
+  const std::filesystem::path dir = std::filesystem::path(testing::TempDir()) /
+                                    ("software_fault_" + std::to_string(getpid()));
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  const std::filesystem::path rig_path = dir / "pty-bench.toml";
+  std::ofstream(rig_path) << "name = \"pty-bench\"\nblock = \"n4-octa\"\n[sensor_board]\ntransport = \"serial\"\n"
+                          << "device = \"" << board.serial_device() << "\"\nmodel = \"adxl203\"\nrate_hz = 200\n"
+                          << "[table]\nmodbus = \"tcp\"\nhost = \"127.0.0.1\"\nport = " << board.modbus_port() << "\n";
+  const std::filesystem::path file = dir / "g2.sqlite";
+  std::vector<daq::RawSample> sets;
+  {
+    Session s(rig_session_config(load_rig_file(rig_path)));
+    EXPECT_FALSE(s.simulated());
+    EXPECT_TRUE(s.software_faults());
+    RecordingInfo info;
+    info.rig_file = rig_path.string();
+    Recorder rec(s, file, info);
+    const std::shared_ptr<SampleTap> tap = s.open_tap();
+    ASSERT_NE(tap, nullptr);
+    ASSERT_TRUE(s.start().ok());
+    rec.start();
+    SessionSnapshot snap;
+    ASSERT_TRUE(eventually([&] {
+      s.snapshot(snap);
+      return snap.link.sets_processed > 200;  // a clean second first
+    }));
+    const CommandOutcome o = run_command(s, "fault 2 bias-step 1.0");
+    EXPECT_EQ(o.status, CommandStatus::kOk) << o.text;
+    EXPECT_EQ(o.text, "software fault on the board's readings: S2 bias-step 1, from the next sample set");
+    EXPECT_TRUE(board.status().faults.empty()) << "the board itself runs without a fault";
+    ASSERT_TRUE(eventually([&] {
+      return find_event(all_events(s), SessionEvent::Kind::kFdi, "isolated S2") != nullptr;
+    }));
+    std::this_thread::sleep_for(300ms);
+    s.stop();
+    rec.stop();
+    daq::RawSample x;
+    while (tap->pop(x)) sets.push_back(x);
+    const std::vector<SessionEvent> events = all_events(s);
+    const SessionEvent* marked = find_event(events, SessionEvent::Kind::kCommand, "software fault on the board's readings");
+    ASSERT_NE(marked, nullptr);
+    EXPECT_EQ(marked->source, "software fault");
+    // Only S2: one isolation, and the other sensors stay in.
+    int isolations = 0;
+    for (const SessionEvent& e : events) {
+      if (e.kind == SessionEvent::Kind::kFdi && e.fdi && e.fdi->kind == FdiEvent::Kind::kIsolated) {
+        ++isolations;
+        EXPECT_EQ(e.fdi->sensor, 1) << e.text;
+        EXPECT_GE(e.t_s, marked->t_s) << "isolated before the fault";
+      }
+    }
+    EXPECT_EQ(isolations, 1);
+  }
+  // The sets as the pipeline saw them: clean ones unmarked, then faulted ones with the bit. At rest
+  // S2's first channel (channel 2) reads 1.0 m/s² more after the fault: the means of 100+ sets of
+  // σ = 0.0096 m/s² noise (correlated by ρ = 0.26 at 200 Hz) are good to 0.002, so 0.05 is only
+  // passed by a wrong size or channel. Its neighbour of S3 (channel 4) does not move.
+  ASSERT_GT(sets.size(), 300U);
+  const NominalConversion k = nominal_conversions(estimators::make_preset("n4-octa"),
+                                                  std::vector<SensorModel>(4, SensorModel::kAdxl203))[2];
+  double before = 0.0, after = 0.0, before4 = 0.0, after4 = 0.0;
+  int nb = 0, na = 0;
+  bool marked_seen = false;
+  for (const daq::RawSample& r : sets) {
+    const bool faulted = (r.status & daq::status_bit::kFaultInjected) != 0;
+    if (marked_seen) {
+      EXPECT_TRUE(faulted) << "seq " << r.seq << ": the fault stays until cleared";
+    }
+    marked_seen = marked_seen || faulted;
+    (faulted ? after : before) += k.to_mps2(r.counts[2]);
+    (faulted ? after4 : before4) += k.to_mps2(r.counts[4]);
+    ++(faulted ? na : nb);
+  }
+  ASSERT_GT(nb, 100);
+  ASSERT_GT(na, 50);
+  EXPECT_NEAR(after / na - before / nb, 1.0, 0.05);
+  EXPECT_NEAR(after4 / na - before4 / nb, 0.0, 0.05);
+
+  // The file: its event log marks the fault, its sets are the faulted ones (the same as the tap's).
+  {
+    const SessionFileReader reader(file);
+    const std::vector<RecordedEvent> recorded = reader.events();
+    const auto it = std::find_if(recorded.begin(), recorded.end(), [](const RecordedEvent& e) {
+      return e.kind == RecordedEventKind::kCommand && e.source == "software fault" &&
+             e.text.find("software fault on the board's readings: S2 bias-step 1") != std::string::npos;
+    });
+    EXPECT_NE(it, recorded.end()) << "no marked fault in the recording's events";
+    std::vector<daq::RawSample> stored;
+    (void)reader.read_sets(0, sets.size() + 1000, stored);
+    ASSERT_EQ(stored.size(), sets.size());
+    for (std::size_t i = 0; i < sets.size(); ++i) {
+      ASSERT_EQ(stored[i].counts, sets[i].counts) << "set " << i;
+      ASSERT_EQ(stored[i].status, sets[i].status) << "set " << i;
+    }
+  }
+  // A replay plays what the live pipeline saw: the same isolation of S2, at the same set.
+  const SessionReplay replay(file, ReplayOptions{});
+  ReplayOptions fast;
+  fast.pacing.fast = true;
+  Session again(SessionReplay(file, fast).session_config());
+  EXPECT_FALSE(again.software_faults()) << "a replay's sets carry their faults already";
+  const ReplayRun run = run_replay(again);
+  EXPECT_TRUE(run.finished) << run.failure;
+  ASSERT_EQ(run.fdi_events.size(), replay.recorded_fdi_events().size());
+  for (std::size_t i = 0; i < run.fdi_events.size(); ++i) {
+    EXPECT_TRUE(identical(run.fdi_events[i], replay.recorded_fdi_events()[i])) << "event " << i;
+  }
+  board.stop();
+  std::filesystem::remove_all(dir);
+}
+
+
+// "p-fa P" (session_command.hpp): the detector's false-alarm probability changes while the bench
+// runs; the published threshold is χ²_d at P to the last bit, the outcome says it, the recording's
+// event log carries it and a replay of the file warns that it is not repeated. A P outside
+// 0 < P < 0.5 is refused naming it, at parse time and in the Session.
+TEST(Session, TheFalseAlarmCommandChangesThePublishedThresholdAndARefusalSaysWhy) {
+  const std::filesystem::path file =
+      std::filesystem::path(testing::TempDir()) / ("p_fa_" + std::to_string(getpid()) + ".sqlite");
+  std::filesystem::remove(file);
+  {
+    Session s(simulated());
+    Recorder rec(s, file, RecordingInfo{});
+    ASSERT_TRUE(s.start().ok());
+    rec.start();
+    SessionSnapshot snap;
+    ASSERT_TRUE(eventually([&] {
+      s.snapshot(snap);
+      return snap.have_sample;
+    }));
+    const double start_p_fa = s.config().pipeline.bank.fdi.p_fa;
+    EXPECT_EQ(snap.sample.bank.fdi.p_fa, start_p_fa);
+    const int d = snap.sample.mask.count() - 3;  // n4-octa, nothing excluded: 8 − 3
+    ASSERT_EQ(d, 5);
+    EXPECT_EQ(snap.sample.bank.fdi.threshold, estimators::stats::chi2_threshold(start_p_fa, d));
+
+    const double chi2 = estimators::stats::chi2_threshold(1e-6, d);  // 35.89
+    const CommandOutcome o = run_command(s, "p-fa 1e-6");
+    EXPECT_EQ(o.status, CommandStatus::kOk) << o.text;
+    char expected[96];
+    std::snprintf(expected, sizeof expected, "threshold χ²_5 = %.2f for p_fa 1e-06 on 8 working channels", chi2);
+    EXPECT_EQ(o.text.rfind(expected, 0), 0U) << o.text;
+    ASSERT_TRUE(eventually([&] {
+      s.snapshot(snap);
+      return snap.have_sample && snap.sample.bank.fdi.p_fa == 1e-6;
+    }));
+    EXPECT_EQ(snap.sample.bank.fdi.threshold, chi2);
+    EXPECT_EQ(snap.sample.mask, s.block().all_channels()) << "the mask is kept";
+
+    try {
+      (void)session_command(s, "p-fa 0.7");
+      ADD_FAILURE() << "p-fa 0.7 was accepted";
+    } catch (const SessionCommandError& e) {
+      EXPECT_NE(std::string(e.what()).find("P = 0.7 is outside 0 < P < 0.5"), std::string::npos) << e.what();
+    }
+    EXPECT_THROW((void)session_command(s, "p-fa often"), SessionCommandError);
+    EXPECT_THROW((void)session_command(s, "p-fa"), SessionCommandError);
+    SessionCommand direct;  // built without the parser: the Session refuses it too
+    direct.kind = SessionCommand::Kind::kFalseAlarm;
+    direct.text = "p-fa 0.7";
+    direct.p_fa = 0.7;
+    const CommandOutcome refused = s.wait(s.submit(direct), 5s);
+    EXPECT_EQ(refused.status, CommandStatus::kRefused);
+    EXPECT_EQ(refused.text, "P = 0.7 is outside 0 < P < 0.5");
+    std::this_thread::sleep_for(100ms);
+    s.snapshot(snap);
+    EXPECT_EQ(snap.sample.bank.fdi.threshold, chi2) << "a refused value changes nothing";
+    // The outcome is an event, which is what the recorder writes.
+    ASSERT_TRUE(eventually([&] {
+      return find_event(all_events(s), SessionEvent::Kind::kCommand, "for p_fa 1e-06") != nullptr;
+    }));
+    s.stop();
+    rec.stop();
+  }
+  const SessionFileReader reader(file);
+  const std::vector<RecordedEvent> recorded = reader.events();
+  EXPECT_TRUE(std::any_of(recorded.begin(), recorded.end(), [](const RecordedEvent& e) {
+    return e.kind == RecordedEventKind::kCommand && e.status == CommandStatus::kOk &&
+           e.text.find("threshold χ²_5 = 35.89 for p_fa 1e-06") != std::string::npos;
+  })) << "the change is in the recording's event log";
+  const SessionReplay replay(file, ReplayOptions{});
+  EXPECT_TRUE(std::any_of(replay.caveats().begin(), replay.caveats().end(), [](const std::string& c) {
+    return c.find("'threshold χ²_5 = 35.89 for p_fa 1e-06") != std::string::npos;
+  })) << "a replay says it does not repeat the change";
+  std::filesystem::remove(file);
 }
 
 }  // namespace

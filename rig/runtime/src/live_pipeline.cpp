@@ -1,6 +1,13 @@
 #include "redlab/rig/live_pipeline.hpp"
 
+#include <pthread.h>
+#include <sched.h>
+#include <sys/resource.h>
+
+#include <algorithm>
+#include <cerrno>
 #include <cmath>
+#include <cstring>
 #include <numbers>
 #include <stdexcept>
 #include <string>
@@ -122,6 +129,100 @@ const char* to_string(PipelineState state) noexcept {
 }
 
 // ---------------------------------------------------------------------------------------------
+// The reader's scheduling and lag, and what a loss is put down to
+
+std::string reader_scheduling_text(const ReaderScheduling& s) {
+  // The policy the thread has decides the first word, whatever was asked for.
+  if (s.policy == SCHED_FIFO || s.policy == SCHED_RR) {
+    return std::string("real-time (") + (s.policy == SCHED_FIFO ? "SCHED_FIFO " : "SCHED_RR ") +
+           std::to_string(s.priority) + ")";
+  }
+  switch (s.kind) {
+    case ReaderPriority::kNotStarted: return "not started";
+    case ReaderPriority::kTurnedOff: return "normal priority (real-time turned off)";
+    case ReaderPriority::kNotPermitted: return "normal priority (no RLIMIT_RTPRIO; see app/docs/run.md)";
+    case ReaderPriority::kNoDeadline: return "normal priority (a recording has no deadline)";
+    case ReaderPriority::kRefused:
+    case ReaderPriority::kRealtime: break;
+  }
+  return std::string("normal priority (SCHED_FIFO refused: ") + std::strerror(s.error) + "; see app/docs/run.md)";
+}
+
+namespace {
+
+/// a − b for two offsets kept modulo 2⁶⁴ (their true difference is small).
+std::int64_t wrapped_difference(std::int64_t a, std::int64_t b) noexcept {
+  return static_cast<std::int64_t>(static_cast<std::uint64_t>(a) - static_cast<std::uint64_t>(b));
+}
+
+}  // namespace
+
+std::int64_t ReaderLagMeter::add(std::int64_t host_time_ns, std::uint64_t device_time_us) noexcept {
+  // host − device in ns, modulo 2⁶⁴: a board's clock may start anywhere.
+  const auto offset =
+      static_cast<std::int64_t>(static_cast<std::uint64_t>(host_time_ns) - device_time_us * 1000U);
+  if (!have_ || device_time_us <= last_device_us_) {
+    have_ = true;
+    last_device_us_ = device_time_us;
+    current_min_ = offset;
+    previous_min_ = offset;
+    window_end_ns_ = host_time_ns + kWindow_ns;
+    return 0;
+  }
+  last_device_us_ = device_time_us;
+  if (host_time_ns >= window_end_ns_) {
+    previous_min_ = current_min_;
+    current_min_ = offset;
+    window_end_ns_ = host_time_ns + kWindow_ns;
+  } else if (wrapped_difference(offset, current_min_) < 0) {
+    current_min_ = offset;
+  }
+  const std::int64_t baseline =
+      wrapped_difference(previous_min_, current_min_) < 0 ? previous_min_ : current_min_;
+  return std::max<std::int64_t>(0, wrapped_difference(offset, baseline));
+}
+
+std::string loss_cause_text(const LinkStats& link, const ReaderTiming& reader, bool simulated) {
+  if (link.sets_lost() == 0) return {};
+  std::vector<std::string> causes;
+  // This PC: the reader was late near a loss, or the processing thread could not keep up.
+  std::string overload;
+  if (reader.lag_at_loss_us >= kReaderLateLag_us) {
+    overload = "the reader fell " + std::to_string((reader.lag_at_loss_us + 500) / 1000) + " ms behind";
+  }
+  if (link.queue_overflows > 0) {
+    overload += (overload.empty() ? "" : "; ") + std::string("processing fell behind: ") +
+                std::to_string(link.queue_overflows) + " sets did not fit the queue";
+  }
+  if (!overload.empty()) causes.push_back("this PC is overloaded (" + overload + ")");
+  // The link: frames that arrived damaged.
+  if (link.crc_errors + link.malformed + link.oversize > 0) {
+    causes.push_back("the link damaged frames (crc errors " + std::to_string(link.crc_errors) + ", malformed " +
+                     std::to_string(link.malformed) + ", oversize " + std::to_string(link.oversize) +
+                     "): check the cable, its connectors and the baud rate");
+  }
+  if (link.disconnects > 0) {
+    causes.push_back("the board was disconnected " + std::to_string(link.disconnects) +
+                     (link.disconnects == 1 ? " time" : " times"));
+  }
+  // Sequence numbers skipped with the reader on time and nothing damaged: the sender.
+  if (causes.empty() && link.sets_missed + link.incomplete_sets > 0) {
+    causes.push_back(simulated ? "the simulated rig skipped them while the reader was on time (the rig runs on "
+                                 "this PC: is it busy?)"
+                               : "the board skipped them while the reader was on time: check the board");
+  }
+  if (link.sets_rejected > 0) {
+    causes.push_back(std::to_string(link.sets_rejected) + " sets had another channel count than the block's");
+  }
+  if (link.sets_discarded > 0) {
+    causes.push_back(std::to_string(link.sets_discarded) + " sets arrived after processing stopped on an error");
+  }
+  std::string out;
+  for (const std::string& c : causes) out += (out.empty() ? "" : "; ") + c;
+  return out;
+}
+
+// ---------------------------------------------------------------------------------------------
 // Internals
 
 /// Bounded single-producer single-consumer ring of sample sets. head_ counts pushes (written by
@@ -212,6 +313,43 @@ struct LivePipeline::AtomicLinkStats {
   }
 };
 
+/// ReaderTiming as atomics, stored by the reader only: the scheduling's kind last with release,
+/// loaded first with acquire, so a reader of it sees the policy that goes with it.
+struct LivePipeline::AtomicReaderTiming {
+  std::atomic<std::uint64_t> lag_us{0};
+  std::atomic<std::uint64_t> lag_max_us{0};
+  std::atomic<std::uint64_t> lag_at_loss_us{0};
+  std::atomic<std::uint64_t> late_reads{0};
+  std::atomic<int> policy{0};
+  std::atomic<int> priority{0};
+  std::atomic<int> error{0};
+  std::atomic<ReaderPriority> kind{ReaderPriority::kNotStarted};
+
+  void store(const ReaderTiming& t) noexcept {
+    lag_us.store(t.lag_us, std::memory_order_release);
+    lag_max_us.store(t.lag_max_us, std::memory_order_release);
+    lag_at_loss_us.store(t.lag_at_loss_us, std::memory_order_release);
+    late_reads.store(t.late_reads, std::memory_order_release);
+    policy.store(t.scheduling.policy, std::memory_order_release);
+    priority.store(t.scheduling.priority, std::memory_order_release);
+    error.store(t.scheduling.error, std::memory_order_release);
+    kind.store(t.scheduling.kind, std::memory_order_release);
+  }
+
+  [[nodiscard]] ReaderTiming load() const noexcept {
+    ReaderTiming t;
+    t.scheduling.kind = kind.load(std::memory_order_acquire);
+    t.scheduling.policy = policy.load(std::memory_order_acquire);
+    t.scheduling.priority = priority.load(std::memory_order_acquire);
+    t.scheduling.error = error.load(std::memory_order_acquire);
+    t.lag_us = lag_us.load(std::memory_order_acquire);
+    t.lag_max_us = lag_max_us.load(std::memory_order_acquire);
+    t.lag_at_loss_us = lag_at_loss_us.load(std::memory_order_acquire);
+    t.late_reads = late_reads.load(std::memory_order_acquire);
+    return t;
+  }
+};
+
 /// One publication buffer; `readers` is the hazard count of consumers copying from it.
 struct LivePipeline::SnapshotBuffer {
   std::atomic<int> readers{0};
@@ -268,6 +406,10 @@ LivePipeline::LivePipeline(Config config, std::unique_ptr<SampleSource> source)
                                 std::to_string(config_.read_timeout.count()) +
                                 " ms; use 1 ms … 10 s (it bounds how long stop() waits)");
   }
+  if (config_.realtime_priority < 1 || config_.realtime_priority > 99) {
+    throw std::invalid_argument("live pipeline: realtime_priority = " + std::to_string(config_.realtime_priority) +
+                                "; SCHED_FIFO priorities are 1 … 99 (10 is modest)");
+  }
   if (!(std::isfinite(config_.nominal_sample_period_s) && config_.nominal_sample_period_s > 0.0)) {
     throw std::invalid_argument("live pipeline: nominal_sample_period_s = " +
                                 estimators::number_text(config_.nominal_sample_period_s) +
@@ -276,6 +418,7 @@ LivePipeline::LivePipeline(Config config, std::unique_ptr<SampleSource> source)
   bank_ = std::make_unique<estimators::EstimatorBank>(config_.block, config_.noise, config_.bank);
   ring_ = std::make_unique<Ring>(config_.queue_capacity);
   counters_ = std::make_unique<AtomicLinkStats>();
+  timing_ = std::make_unique<AtomicReaderTiming>();
   buffers_ = std::make_unique<SnapshotBuffer[]>(kSnapshotBuffers);
   const int n = config_.block.channel_count();
   for (int c = 0; c < n; ++c) {
@@ -313,6 +456,7 @@ daq::Error LivePipeline::start() {
   callback_failed_ = false;
   back_pressure_ = source_->waits_for_room();
   have_previous_time_ = false;
+  lag_meter_.reset();  // the board's clock may have restarted
   state_.store(PipelineState::kRunning, std::memory_order_release);
   processor_ = std::thread([this] { processing_loop(); });
   reader_ = std::thread([this] { reader_loop(); });
@@ -361,18 +505,76 @@ void LivePipeline::report_callback_failure(const char* what) noexcept {
 // ---------------------------------------------------------------------------------------------
 // Reader thread
 
-void LivePipeline::store_reader_counters() noexcept {
+LinkStats LivePipeline::store_reader_counters() noexcept {
   LinkStats c = source_->counters();
   c.queue_overflows = reader_counts_.queue_overflows;
   counters_->store(c, CountedBy::kReader);
   counters_->store(c, CountedBy::kSource);  // last: `frames` is stored last
+  return c;
+}
+
+ReaderTiming LivePipeline::reader_timing() const noexcept { return timing_->load(); }
+
+ReaderScheduling LivePipeline::schedule_reader() const noexcept {
+  ReaderScheduling out;
+  const pthread_t self = ::pthread_self();
+  if (!config_.realtime_reader) {
+    out.kind = ReaderPriority::kTurnedOff;
+    const sched_param normal{};  // also when the starting thread was real-time: off means off
+    (void)::pthread_setschedparam(self, SCHED_OTHER, &normal);
+  } else {
+    // Under RLIMIT_RTPRIO a process may ask for SCHED_FIFO up to the limit (limits.conf
+    // `rtprio`); CAP_SYS_NICE (root) may ask for any. Ask for the configured priority, lowered to
+    // a non-zero limit, and take what the kernel grants.
+    rlimit limit{};
+    int priority = config_.realtime_priority;
+    if (::getrlimit(RLIMIT_RTPRIO, &limit) == 0 && limit.rlim_cur != RLIM_INFINITY && limit.rlim_cur > 0 &&
+        limit.rlim_cur < static_cast<rlim_t>(priority)) {
+      priority = static_cast<int>(limit.rlim_cur);
+    }
+    sched_param wanted{};
+    wanted.sched_priority = priority;
+    const int e = ::pthread_setschedparam(self, SCHED_FIFO, &wanted);
+    if (e == 0) {
+      out.kind = ReaderPriority::kRealtime;
+    } else {
+      out.kind = e == EPERM && limit.rlim_cur == 0 ? ReaderPriority::kNotPermitted : ReaderPriority::kRefused;
+      out.error = e;
+    }
+  }
+  // Report what the thread has, not what was asked for.
+  int policy = SCHED_OTHER;
+  sched_param got{};
+  if (::pthread_getschedparam(self, &policy, &got) == 0) {
+    out.policy = policy;
+    out.priority = got.sched_priority;
+  }
+  return out;
 }
 
 void LivePipeline::reader_loop() noexcept {
   Ring& ring = *ring_;
   std::uint64_t& overflows = reader_counts_.queue_overflows;
   const bool wait_for_room = back_pressure_;
-  auto sink = [&ring, &overflows, wait_for_room](const daq::RawSample& s) {
+  ReaderTiming& timing = reader_timing_;
+  if (wait_for_room) {
+    timing.scheduling = ReaderScheduling{};
+    timing.scheduling.kind = ReaderPriority::kNoDeadline;  // a file is never late: no lag either
+  } else {
+    timing.scheduling = schedule_reader();
+  }
+  timing_->store(timing);
+  // The lag of the oldest set of this read (ns; −1: no set yet), and the largest lag of the
+  // current and the previous window of ReaderLagMeter::kWindow_ns, which a loss is laid at.
+  ReaderLagMeter& meter = lag_meter_;
+  std::int64_t read_lag_ns = -1;
+  std::uint64_t recent_max_us = 0;
+  std::uint64_t previous_recent_max_us = 0;
+  std::int64_t recent_end_ns = 0;
+  std::uint64_t lost_before = 0;
+  bool have_lost_before = false;
+  auto sink = [&ring, &overflows, wait_for_room, &meter, &read_lag_ns](const daq::RawSample& s) {
+    if (!wait_for_room) read_lag_ns = std::max(read_lag_ns, meter.add(s.host_time_ns, s.device_time_us));
     for (;;) {
       const std::uint32_t room = ring.room_bell.load(std::memory_order_acquire);
       if (ring.try_push(s)) {
@@ -389,8 +591,31 @@ void LivePipeline::reader_loop() noexcept {
     }
   };
   while (!stop_requested_.load(std::memory_order_acquire)) {
+    read_lag_ns = -1;
     const SourceStatus status = source_->read(config_.read_timeout, sink);
-    store_reader_counters();
+    const LinkStats c = store_reader_counters();
+    if (!wait_for_room) {
+      const std::int64_t now_ns = monotonic_now_ns();
+      if (now_ns >= recent_end_ns) {
+        previous_recent_max_us = recent_max_us;
+        recent_max_us = 0;
+        recent_end_ns = now_ns + ReaderLagMeter::kWindow_ns;
+      }
+      if (read_lag_ns >= 0) {
+        timing.lag_us = static_cast<std::uint64_t>(read_lag_ns / 1000);
+        timing.lag_max_us = std::max(timing.lag_max_us, timing.lag_us);
+        recent_max_us = std::max(recent_max_us, timing.lag_us);
+        if (timing.lag_us >= kReaderLateLag_us) ++timing.late_reads;
+      }
+      // Losses the reader can see (the processing thread's rejections are not about timing).
+      const std::uint64_t lost = c.sets_missed + c.incomplete_sets + c.queue_overflows;
+      if (have_lost_before && lost > lost_before) {
+        timing.lag_at_loss_us = std::max({timing.lag_at_loss_us, recent_max_us, previous_recent_max_us});
+      }
+      lost_before = lost;
+      have_lost_before = true;
+      timing_->store(timing);
+    }
     if (status == SourceStatus::kError) {
       // Per daq/docs/transports.md: do not spin on an error; report it and stop reading.
       try {
@@ -425,6 +650,11 @@ std::string link_counters_text(const LinkStats& s) {
 void LivePipeline::request_mask(estimators::ChannelMask working) noexcept {
   requested_mask_.store(working.bits(), std::memory_order_release);
   mask_pending_.store(true, std::memory_order_release);
+}
+
+void LivePipeline::request_false_alarm_probability(double p_fa) noexcept {
+  requested_p_fa_.store(p_fa, std::memory_order_release);
+  p_fa_pending_.store(true, std::memory_order_release);
 }
 
 void LivePipeline::set_calibration(std::span<const NominalConversion> conversion) {
@@ -503,6 +733,13 @@ void LivePipeline::process(const daq::RawSample& raw) noexcept {
       // A mask the bank refuses changes nothing; the Session checked it before asking.
     }
   }
+  if (p_fa_pending_.exchange(false, std::memory_order_acq_rel)) {
+    try {
+      bank_->set_false_alarm_probability(requested_p_fa_.load(std::memory_order_acquire));
+    } catch (...) {
+      // A probability the detector refuses changes nothing; the Session checked it before asking.
+    }
+  }
   if (calibration_pending_.load(std::memory_order_acquire)) {
     const std::lock_guard<std::mutex> lock(calibration_mutex_);
     for (int c = 0; c < n; ++c) {
@@ -539,6 +776,7 @@ void LivePipeline::process(const daq::RawSample& raw) noexcept {
   work_.dt_s = dt_s;
   work_.calibration_version = calibration_version_.load(std::memory_order_relaxed);
   work_.link = link_stats();
+  work_.reader = timing_->load();
   publish(work_);
   if (config_.on_snapshot) {
     try {

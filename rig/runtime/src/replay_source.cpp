@@ -1,6 +1,7 @@
 #include "redlab/rig/replay_source.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <thread>
 #include <utility>
 
@@ -20,14 +21,62 @@ ReplayFeed::ReplayFeed(std::filesystem::path path, ReplayPacing pacing, std::int
                        std::uint64_t total_sets, std::vector<TablePoll> polls,
                        std::vector<RecordedTableState> table_states)
     : path_(std::move(path)),
-      pacing_(pacing),
       zero_ns_(zero_ns),
       total_sets_(total_sets),
       polls_(std::move(polls)),
       table_states_(std::move(table_states)),
-      now_ns_(zero_ns) {}
+      now_ns_(zero_ns),
+      speed_(pacing.speed),
+      fast_(pacing.fast) {}
 
 ReplayFeed::~ReplayFeed() = default;
+
+ReplayPacing ReplayFeed::pacing() const noexcept {
+  ReplayPacing p;
+  p.speed = speed_.load(std::memory_order_acquire);
+  p.fast = fast_.load(std::memory_order_acquire);
+  return p;
+}
+
+void ReplayFeed::pause() noexcept {
+  paused_.store(true, std::memory_order_release);
+  epoch_.fetch_add(1, std::memory_order_acq_rel);
+}
+
+void ReplayFeed::resume() noexcept {
+  pause_before_ns_.store(INT64_MAX, std::memory_order_release);
+  paused_.store(false, std::memory_order_release);
+  epoch_.fetch_add(1, std::memory_order_acq_rel);
+}
+
+bool ReplayFeed::set_speed(double speed) noexcept {
+  if (!(speed > 0.0) || !std::isfinite(speed)) return false;
+  speed_.store(speed, std::memory_order_release);
+  epoch_.fetch_add(1, std::memory_order_acq_rel);
+  return true;
+}
+
+void ReplayFeed::set_fast(bool fast) noexcept {
+  fast_.store(fast, std::memory_order_release);
+  epoch_.fetch_add(1, std::memory_order_acq_rel);
+}
+
+void ReplayFeed::pause_before(double t_s) noexcept {
+  // Session seconds to the recording's CLOCK_MONOTONIC, saturated (a time past the end pauses at the end).
+  const double ns = std::clamp(t_s * 1e9, -9.0e18, 9.0e18);
+  const std::int64_t target = zero_ns_ + static_cast<std::int64_t>(std::llround(ns));
+  pause_before_ns_.store(target, std::memory_order_release);
+  paused_.store(false, std::memory_order_release);
+  epoch_.fetch_add(1, std::memory_order_acq_rel);
+}
+
+void ReplayFeed::reached_pause_time(std::int64_t target_ns) noexcept {
+  std::int64_t expected = target_ns;
+  if (pause_before_ns_.compare_exchange_strong(expected, INT64_MAX, std::memory_order_acq_rel)) {
+    paused_.store(true, std::memory_order_release);
+    epoch_.fetch_add(1, std::memory_order_acq_rel);
+  }
+}
 
 ReplayProgress ReplayFeed::progress() const noexcept {
   ReplayProgress p;
@@ -160,7 +209,7 @@ bool ReplaySampleSource::refill() noexcept {
 }
 
 std::chrono::steady_clock::time_point ReplaySampleSource::due(const daq::RawSample& x) const noexcept {
-  const double since_s = static_cast<double>(x.host_time_ns - origin_host_ns_) * 1e-9 / feed_->pacing().speed;
+  const double since_s = static_cast<double>(x.host_time_ns - origin_host_ns_) * 1e-9 / speed_;
   return origin_wall_ + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
                             std::chrono::duration<double>(std::max(since_s, 0.0)));
 }
@@ -173,6 +222,22 @@ SourceStatus ReplaySampleSource::read(std::chrono::milliseconds timeout, daq::Sa
     return SourceStatus::kError;
   }
   timeout = std::clamp(timeout, std::chrono::milliseconds{0}, daq::kMaxTimeout);
+  // Paused: nothing is handed out; the wait ends early on resume() (checked every kPausePoll).
+  if (feed_->paused()) {
+    constexpr std::chrono::milliseconds kPausePoll{5};
+    const auto end = std::chrono::steady_clock::now() + timeout;
+    while (feed_->paused() && std::chrono::steady_clock::now() < end) {
+      std::this_thread::sleep_for(std::min<std::chrono::steady_clock::duration>(kPausePoll, end - std::chrono::steady_clock::now()));
+    }
+    if (feed_->paused()) return SourceStatus::kTimeout;
+  }
+  // A control changed the pacing: it restarts from the next set, at the speed now.
+  const std::uint64_t epoch = feed_->control_epoch();
+  if (epoch != epoch_seen_) {
+    epoch_seen_ = epoch;
+    have_origin_ = false;
+  }
+  const std::int64_t pause_ns = feed_->pause_before_ns();
   if (next_ == buffer_.size()) {
     if (!refill()) return SourceStatus::kError;
     if (buffer_.empty()) {
@@ -181,10 +246,17 @@ SourceStatus ReplaySampleSource::read(std::chrono::milliseconds timeout, daq::Sa
       return SourceStatus::kTimeout;
     }
   }
-  const bool fast = feed_->pacing().fast;
+  // Seeking (a pause_before() pending) goes as fast as the pipeline takes the sets.
+  const ReplayPacing pacing = feed_->pacing();
+  const bool fast = pacing.fast || pause_ns != INT64_MAX;
+  if (buffer_[next_].host_time_ns >= pause_ns) {
+    feed_->reached_pause_time(pause_ns);
+    return SourceStatus::kTimeout;
+  }
   if (!fast) {
     if (!have_origin_) {
       have_origin_ = true;
+      speed_ = pacing.speed;
       origin_wall_ = std::chrono::steady_clock::now();
       origin_host_ns_ = buffer_[next_].host_time_ns;
     }
@@ -199,6 +271,8 @@ SourceStatus ReplaySampleSource::read(std::chrono::milliseconds timeout, daq::Sa
   while (next_ < buffer_.size()) {
     const daq::RawSample& x = buffer_[next_];
     if (!fast && due(x) > now) break;
+    if (x.host_time_ns >= pause_ns) break;  // the next read() pauses before it
+    if (feed_->paused()) break;  // pause() stops a chunk midway
     sink(x);  // with back-pressure: returns once the pipeline's ring took it
     bridge_.bridging = true;  // count every break of the recorded sequence, as the live codec did
     bridge_.delivered(x.seq);

@@ -5,6 +5,8 @@
 
 #include <fmt/format.h>
 
+#include "redlab/estimators/number_text.hpp"
+#include "redlab/estimators/stats.hpp"
 #include "redlab/rig/replay_source.hpp"
 
 namespace redlab::rig {
@@ -50,6 +52,22 @@ Session::Session(SessionConfig config) : config_(std::move(config)) {
     sim_ = std::make_unique<SimRigProcess>(p.exe, p.args);
   } else if (std::holds_alternative<SimRigConfig>(config_.sim)) {
     sim_ = std::make_unique<SimRigInProcess>(std::get<SimRigConfig>(config_.sim));
+  }
+  if (!config_.replay && !sim_) {
+    // A real board: fault, clear and noise act on its readings in software (faulted_source.hpp).
+    // A configuration the transforms cannot take (a conversion or noise that does not fit the
+    // block) is the pipeline's to report at start(); the session then has no software faults.
+    try {
+      std::vector<ReadingChannel> channels =
+          config_.reading_channels.empty()
+              ? reading_channels(config_.pipeline.conversion, config_.pipeline.noise)
+              : config_.reading_channels;
+      (void)ReadingFaults(channels, config_.software_fault_seed, config_.pipeline.nominal_sample_period_s);
+      software_faults_ =
+          std::make_shared<SoftwareFaults>(config_.pipeline.block, std::move(channels), config_.software_fault_seed);
+    } catch (const std::invalid_argument&) {
+      software_faults_.reset();
+    }
   }
 }
 
@@ -117,11 +135,22 @@ Transition Session::start() {
   RunStats* stats = stats_.get();
   SampleTaps* taps = taps_.get();
   ReplayFeed* replay = config_.replay.get();
-  pc.on_snapshot = [stats, taps, replay, observer = config_.on_processed](const PipelineSnapshot& s) {
+  TraceTaps* traces = traces_.get();
+  const TableTrack* track = &table_->track();
+  // Sets processed so far, for the trace points' numbers: shared by the hook's copies (a
+  // restarted pipeline keeps counting), written by the processing thread only.
+  auto processed = std::make_shared<std::uint64_t>(0);
+  pc.on_snapshot = [this, stats, taps, traces, track, processed, replay,
+                    observer = config_.on_processed](const PipelineSnapshot& s) {
     // A replay first feeds the recorded polls up to this set: the truth the live statistics found.
     if (replay != nullptr) replay->processed(s.raw.host_time_ns);
     stats->record(s);
     taps->publish(s.raw);
+    ++*processed;
+    if (traces->any_open()) {
+      const std::int64_t t_ns = s.raw.host_time_ns;
+      traces->publish(make_trace_point(s, *processed, to_session_s(t_ns), track->truth_at(t_ns)));
+    }
     if (observer) observer(s);
   };
   std::function<std::unique_ptr<SampleSource>()> make_source;
@@ -142,6 +171,14 @@ Transition Session::start() {
   } else {
     make_source = [can = std::get<CanSourceConfig>(config_.board)]() -> std::unique_ptr<SampleSource> {
       return std::make_unique<CanSampleSource>(can);
+    };
+  }
+  if (software_faults_) {
+    // The board's sets pass through the software faults before the pipeline sees them; the
+    // recording keeps them as seen (faulted_source.hpp).
+    make_source = [board = std::move(make_source), faults = software_faults_,
+                   period_s = pc.nominal_sample_period_s]() -> std::unique_ptr<SampleSource> {
+      return std::make_unique<FaultedSampleSource>(board(), faults, period_s);
     };
   }
   sensors_ = std::make_unique<SensorLink>(std::move(pc), std::move(make_source));
@@ -292,8 +329,18 @@ void Session::execute(std::uint64_t id, SessionCommand& c) {
       table_->request(c.table);  // its outcome comes back from the table thread
       return;
     case SessionCommand::Kind::kSim: {
+      if (!sim_ && software_faults_) {
+        // A real board: the fault acts on its readings, in software, marked as such.
+        const SimOutcome o = software_faults_->apply(c.sim);
+        finish(id, o.ok ? CommandStatus::kOk : o.refused ? CommandStatus::kRefused : CommandStatus::kFailed, o.text,
+               clock_ns(), kSoftwareFaultSource);
+        return;
+      }
       if (!sim_) {
-        finish(id, CommandStatus::kRefused, c.text + ": needs the simulated rig (faults act on the simulator)", now);
+        finish(id, CommandStatus::kRefused,
+               c.text + (config_.replay ? ": a replay plays the recorded sets (their faults are in them)"
+                                        : ": needs the simulated rig (faults act on the simulator)"),
+               now);
         return;
       }
       if (sim_->state() != ComponentState::kActive) {
@@ -338,6 +385,37 @@ void Session::execute(std::uint64_t id, SessionCommand& c) {
       finish(id, CommandStatus::kOk,
              (c.sensor < 0 ? std::string("every sensor") : b.sensor(c.sensor).name) +
                  " back in the estimates from the next sample set; the detector re-arms",
+             now);
+      return;
+    }
+    case SessionCommand::Kind::kFalseAlarm: {
+      // Outcome texts without the command (every view puts it in front); with p_fa, so that the
+      // event log, and a recording of it, says what was set.
+      if (!(c.p_fa > 0.0 && c.p_fa < 0.5)) {  // parse_session_command's rule, for a value built directly
+        finish(id, CommandStatus::kRefused, "P = " + estimators::number_text(c.p_fa) + " is outside 0 < P < 0.5",
+               now);
+        return;
+      }
+      LivePipeline* p = sensors_->pipeline();
+      if (p == nullptr || sensors_->state() != ComponentState::kActive) {
+        finish(id, CommandStatus::kRefused, "the sensor board link is not running", now);
+        return;
+      }
+      // The threshold for the parity dimension now in force: d = working channels − 3, none when
+      // the detector is blind (the processing thread applies the change before the next set).
+      PipelineSnapshot s;
+      const bool have = p->latest(s);
+      const estimators::ChannelMask working = have ? s.mask : block().all_channels();
+      const int d = have && s.bank.fdi.state == estimators::FdiState::kBlind ? 0 : working.count() - 3;
+      p->request_false_alarm_probability(c.p_fa);
+      const std::string p_fa = estimators::number_text(c.p_fa);
+      finish(id, CommandStatus::kOk,
+             d > 0 ? fmt::format("threshold χ²_{} = {:.2f} for p_fa {} on {} working channels, in force from the "
+                                 "next sample set; detection restarts",
+                                 d, estimators::stats::chi2_threshold(c.p_fa, static_cast<double>(d)), p_fa,
+                                 working.count())
+                   : "p_fa " + p_fa + " in force from the next sample set; the working channels leave no parity "
+                                      "space, so nothing is tested until a sensor is re-admitted",
              now);
       return;
     }

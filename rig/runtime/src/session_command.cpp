@@ -53,7 +53,8 @@ int sensor_number(const std::string& s, std::string_view command, int sensor_cou
 SessionCommand parse_session_command(std::string_view text, int sensor_count) {
   const std::vector<std::string> w = words_of(text);
   if (w.empty()) {
-    throw SessionCommandError("empty command; give move, home, stop, estop, reset, fault, clear, noise, readmit or recover");
+    throw SessionCommandError(
+        "empty command; give move, home, stop, estop, reset, fault, clear, noise, readmit, p-fa or recover");
   }
   SessionCommand c;
   for (const std::string& s : w) {
@@ -130,6 +131,19 @@ SessionCommand parse_session_command(std::string_view text, int sensor_count) {
     argc_is(1, 1, "readmit SENSOR | readmit all");
     c.kind = SessionCommand::Kind::kReadmit;
     c.sensor = w[1] == "all" ? -1 : sensor_number(w[1], c.text, sensor_count) - 1;
+  } else if (verb == "p-fa") {
+    argc_is(1, 1, "p-fa P (per-sample false-alarm probability, e.g. 1e-4)");
+    const double p = number(w[1], c.text, "P");
+    // Above ½ a "false alarm" would be the rule rather than the exception (and the χ² threshold
+    // would fall under the test's mean).
+    if (!(p > 0.0 && p < 0.5)) {
+      throw SessionCommandError(fmt::format(
+          "'{}': P = {} is outside 0 < P < 0.5; give a per-sample false-alarm probability such as 1e-3 (the "
+          "default) or 1e-6",
+          c.text, w[1]));
+    }
+    c.kind = SessionCommand::Kind::kFalseAlarm;
+    c.p_fa = p;
   } else if (verb == "recover") {
     argc_is(1, 1, "recover sensors | recover table");
     if (w[1] != "sensors" && w[1] != "table") {
@@ -140,7 +154,7 @@ SessionCommand parse_session_command(std::string_view text, int sensor_count) {
   } else {
     throw SessionCommandError(fmt::format(
         "'{}': unknown command '{}'; give move, home, stop, estop, reset (table), fault, clear, noise (simulated "
-        "rig), readmit (fault detector) or recover",
+        "rig), readmit, p-fa (fault detector) or recover",
         c.text, verb));
   }
   return c;

@@ -205,6 +205,9 @@ SessionConfig rig_session_config(const RigFile& rig, const std::string& calibrat
     can.base_id = board.base_id;
     c.board = can;
   }
+  // Software faults on the board's readings: sizes in m/s² through the session's conversion, the
+  // 0 V and rail codes from each sensor model (faulted_source.hpp).
+  c.reading_channels = reading_channels(c.pipeline.block, board.models, c.pipeline.conversion, c.pipeline.noise);
   c.table.controller = table_controller_config(rig.table);
   c.table.R_BtoT = rig.R_BtoT;
   if (cal) c.table.offsets = offsets_of(cal->file);

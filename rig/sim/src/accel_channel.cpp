@@ -1,5 +1,7 @@
 #include "redlab/rig/accel_channel.hpp"
 
+#include "redlab/rig/fault_effects.hpp"
+
 #include "redlab/estimators/number_text.hpp"
 
 #include <Eigen/Geometry>
@@ -205,8 +207,7 @@ ChannelOutput AccelChannel::step(const Vec3& f_inB_mps2, double temperature_degC
     u_g += faults_.fault(FaultKind::kBiasStep).value / kGravity;
   }
   if (faults_.active(FaultKind::kBiasRamp)) {
-    ramp_elapsed_s_ += dt_s;
-    u_g += faults_.fault(FaultKind::kBiasRamp).value * ramp_elapsed_s_ / kGravity;
+    u_g += advance_ramp_mps2(faults_, ramp_elapsed_s_, dt_s) / kGravity;
   }
 
   // Output filter: x' = (u − x)/τ + white noise, integrated exactly over dt with u held.
@@ -241,21 +242,22 @@ ChannelOutput AccelChannel::step(const Vec3& f_inB_mps2, double temperature_degC
     saturated = true;
   }
 
-  // Faults that replace the delivered value (precedence: dead, stuck, dropout).
-  bool replaced = true;
-  if (faults_.active(FaultKind::kDead)) {
-    v = faults_.fault(FaultKind::kDead).dead_level == DeadLevel::kZeroVolts ? 0.0 : high;
-  } else if (faults_.active(FaultKind::kStuck)) {
-    v = stuck_V_;
-  } else if (faults_.active(FaultKind::kDropout) &&
-             dropout_rng_.uniform() < faults_.fault(FaultKind::kDropout).value) {
-    v = faults_.fault(FaultKind::kDropout).dropout_reading == DropoutReading::kZeroVolts
-            ? 0.0
-            : last_output_V_;
-  } else {
-    replaced = false;
+  // Faults that replace the delivered value (precedence: dead, stuck, dropout; fault_effects.hpp).
+  const FaultReplacement replacement = draw_replacement(faults_, dropout_rng_);
+  switch (replacement) {
+    case FaultReplacement::kDead:
+      v = faults_.fault(FaultKind::kDead).dead_level == DeadLevel::kZeroVolts ? 0.0 : high;
+      break;
+    case FaultReplacement::kStuck:
+      v = stuck_V_;
+      break;
+    case FaultReplacement::kDropout:
+      v = faults_.fault(FaultKind::kDropout).dropout_reading == DropoutReading::kZeroVolts ? 0.0 : last_output_V_;
+      break;
+    case FaultReplacement::kNone:
+      break;
   }
-  if (replaced) {
+  if (replacement != FaultReplacement::kNone) {
     saturated = v <= low || v >= high;
   }
   last_output_V_ = v;

@@ -22,6 +22,7 @@
 
 #include "redlab/daq/can_socket.hpp"
 #include "redlab/estimators/number_text.hpp"
+#include "redlab/rig/fault_effects.hpp"
 #include "redlab/rig/sim_rng.hpp"
 #include "redlab/rig/table_kinematics.hpp"
 
@@ -239,8 +240,8 @@ struct SimulatedRig::Impl {
 
   void apply_noise(int sensor) {
     const double own = sensor_noise[static_cast<std::size_t>(sensor)];
-    const double eff = (own >= 0.0 ? own : 1.0) * noise_factor_applied;
-    if (own < 0.0 && noise_factor_applied == 1.0) {
+    const double eff = combined_noise_factor(own, noise_factor_applied);  // fault_effects.hpp
+    if (noise_nominal(own, noise_factor_applied)) {
       for (const int c : config.block.sensor(sensor).channels) board.clear_fault(c, FaultKind::kNoiseIncrease);
     } else {
       board.inject_sensor_fault(sensor, Fault::noise_increase(eff));

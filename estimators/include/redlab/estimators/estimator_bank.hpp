@@ -140,6 +140,11 @@ class EstimatorBank {
   Status set_mask(ChannelMask mask);
   /// Restarts the filters (Kalman) and the detector's alarm state; keeps the mask.
   void reset();
+  /// The detector's per-sample false-alarm probability from now on
+  /// (FaultDetector::set_false_alarm_probability: thresholds recomputed, detection restarts; the
+  /// estimators and the mask are untouched). Throws std::invalid_argument naming the value if it
+  /// is outside (0, 1); allocates only then.
+  void set_false_alarm_probability(double p_fa) { fdi_.set_false_alarm_probability(p_fa); }
 
   const Block& block() const { return block_; }
   int channel_count() const { return block_.channel_count(); }

@@ -42,9 +42,16 @@
 ///   kBlind       the working channels leave no parity space (d = 0 or not observable): nothing
 ///                can be detected. Left only through set_mask().
 ///
+/// Changing p_fa while running (set_false_alarm_probability): the operator's knob for the whole
+/// fault-free alarm rate. The CUSUM rate keeps its ratio to p_fa (cusum_rate/p_fa as
+/// constructed), so the detector still raises at most p_fa·(1 + cusum_rate/p_fa) fault-free
+/// alarms per sample; every threshold is what a detector constructed with those options has, and
+/// detection restarts as after reset().
+///
 /// Real-time rules: update() never allocates and never throws, including on the sample that
-/// excludes a sensor (all storage is fixed-capacity). The constructor, set_mask() and
-/// capability() may allocate or throw. One thread at a time.
+/// excludes a sensor (all storage is fixed-capacity). set_false_alarm_probability() never
+/// allocates unless it throws (a refused value). The constructor, set_mask() and capability() may
+/// allocate or throw. One thread at a time.
 /// Units: readings in m/s², R in (m/s²)²; every statistic is dimensionless (noise sigma units).
 
 #include <array>
@@ -109,6 +116,8 @@ struct FdiResult {
   double statistic{0.0};
   /// Instantaneous test threshold χ²_d(1 − p_fa) (+inf when blind).
   double threshold{0.0};
+  /// The per-sample false-alarm probability p_fa that threshold is for (options().p_fa).
+  double p_fa{0.0};
   /// statistic > threshold on this sample.
   bool instant_alarm{false};
   /// Largest channel CUSUM this sample (before any restart), and its threshold h.
@@ -147,6 +156,18 @@ class FaultDetector {
   FdiMode set_mask(ChannelMask working);
   /// Drops any open alarm and restarts the CUSUMs; keeps the mask.
   void reset();
+  /// Makes `p_fa` the instantaneous test's per-sample false-alarm probability, e.g. an operator
+  /// trading false alarms for detection delay while the bench runs. options().cusum_rate becomes
+  /// p_fa times its ratio to p_fa at construction (one tenth with the default options): kept
+  /// fixed instead, a small p_fa would leave the CUSUMs' alarms in charge of the fault-free rate
+  /// and the knob would not do what it says. Every threshold is then the one a detector
+  /// constructed with the new options has (chi2_threshold() exactly), and detection restarts as
+  /// after reset(): an open alarm was raised under a rule no longer in force, and fresh CUSUMs
+  /// make the fault-free rate the new one from the next sample on; a persisting fault raises the
+  /// alarm again at once. The mask and excluded_sensors() are kept. Throws std::invalid_argument
+  /// naming the value (detector unchanged) if p_fa or the resulting cusum_rate is outside (0, 1).
+  /// Allocates only when it throws.
+  void set_false_alarm_probability(double p_fa);
 
   /// Processes one sample: y holds every block channel's reading (m/s²); entries outside the
   /// working mask are ignored. Never allocates, never throws.
@@ -192,6 +213,7 @@ class FaultDetector {
   double cusum_h_{0.0};
   double sum_variance_factor_{1.0};  ///< (1 + ρ)/(1 − ρ), variance of window sums over white
   double cusum_scale_{1.0};          ///< 1/√sum_variance_factor_
+  double cusum_rate_per_p_fa_{0.1};  ///< options.cusum_rate / options.p_fa at construction
   std::array<double, 3> isolation_threshold_{};
 
   VecN p_;

@@ -40,6 +40,10 @@ struct PlotSeries {
   std::string label;
   std::vector<double> x;  ///< in the units of LinePlot::x_label; same length as y
   std::vector<double> y;  ///< in the units of LinePlot::y_label; NaN/inf: a gap in the line
+  /// ± one standard error of each y, drawn as a vertical bar through the point (same units as
+  /// y, same length as y). Empty: no bars. A NaN or a value ≤ 0 draws no bar for that point;
+  /// on a log axis a bar reaching down to 0 or below is drawn from the point up only.
+  std::vector<double> y_se{};
 };
 
 struct LinePlot {
@@ -67,7 +71,7 @@ inline constexpr int kMaxPlotSidePx = 8192;
 /// Renders `plot` offscreen and writes it as an RGB PNG of width_px × height_px to `file`,
 /// replacing an existing file atomically (the directory must exist and be writable).
 /// Throws PlotError naming `file` and the reason: no series, a series whose x and y sizes
-/// differ, no drawable point in any series, a size outside 1..kMaxPlotSidePx, a directory that
+/// differ (or whose y_se is neither empty nor of y's size), no drawable point in any series, a size outside 1..kMaxPlotSidePx, a directory that
 /// does not exist or cannot be written, or a rendering failure. Throws DisplayError
 /// (offscreen_display.hpp) when no X display is usable and Xvfb cannot be started.
 void write_png(const LinePlot& plot, const std::filesystem::path& file, int width_px = 960,

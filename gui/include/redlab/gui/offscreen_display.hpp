@@ -13,8 +13,15 @@
 ///   refused or slow), the X server accepts a connection, and it offers GLX. If DISPLAY is
 ///   usable (Mode::kIfNeeded) nothing is started. Otherwise a private `Xvfb` is started, which
 ///   chooses a free display number itself (`-displayfd`), and DISPLAY is set to it.
-/// - Destruction stops that Xvfb (SIGTERM, then SIGKILL after 2 s), reaps it and restores DISPLAY
-///   to its previous value (or unsets it). The server is also asked to die with the thread that
+/// - The Xvfb it starts admits only clients that hold its own auth cookie: 16 random bytes
+///   (getrandom), written as an MIT-MAGIC-COOKIE-1 entry (family FamilyWild, any display
+///   number) into an Xauthority file of mode 0600 in a private directory (mkdtemp, mode 0700),
+///   given to the server with `-auth`. XAUTHORITY is set to that file for this process (and the
+///   children it starts) while the object lives, so its own clients (Qt, VTK) connect and
+///   another local user cannot.
+/// - Destruction stops that Xvfb (SIGTERM, then SIGKILL after 2 s), reaps it, removes the cookie's
+///   file and directory, and restores DISPLAY and XAUTHORITY to their previous values (or unsets
+///   them). The server is also asked to die with the thread that
 ///   started it (PR_SET_PDEATHSIG), so a crashed RedLab leaves no Xvfb behind; create it in
 ///   `main` or in a thread that outlives it.
 /// - Errors are DisplayError, with a message saying what to install or set.
@@ -57,6 +64,9 @@ class OffscreenDisplay {
   bool started_server() const noexcept { return server_pid_ > 0; }
   /// Process id of the Xvfb this object started, or -1.
   pid_t server_pid() const noexcept { return server_pid_; }
+  /// The Xauthority file holding the started Xvfb's cookie (equal to XAUTHORITY while this
+  /// object lives), or "" when no server was started.
+  const std::string& auth_file() const noexcept { return auth_file_; }
 
   /// Whether `display_name` (a DISPLAY value) is usable for rendering, as defined above.
   static bool usable(const std::string& display_name);
@@ -66,6 +76,9 @@ class OffscreenDisplay {
  private:
   std::string display_;
   std::optional<std::string> previous_display_;  ///< DISPLAY before construction (nullopt: unset)
+  std::optional<std::string> previous_xauthority_;  ///< XAUTHORITY before construction
+  std::string auth_dir_;   ///< the private directory of auth_file_ ("" when none)
+  std::string auth_file_;
   pid_t server_pid_{-1};
 };
 

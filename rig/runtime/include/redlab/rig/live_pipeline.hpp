@@ -12,6 +12,9 @@
 ///               can hold its sets back (SampleSource::waits_for_room(): a recording being
 ///               replayed): then the reader waits for room, so that nothing is dropped. It also copies the source's counters into
 ///               atomics after every read, so link_stats() is current even while no set arrives.
+///               It runs under SCHED_FIFO where the system permits it (Config::realtime_reader),
+///               measures how far behind the board it reads (ReaderLagMeter) and publishes both
+///               through atomics (reader_timing(), PipelineSnapshot::reader).
 ///   processing  pops sets in order; converts counts to m/s² with the calibration in force
 ///               (per channel y = scale·(counts − offset); nominal until set_calibration());
 ///               builds a Measurement (all channels present); runs EstimatorBank::update with
@@ -101,6 +104,79 @@ double nominal_noise_correlation(const estimators::Block& block, std::span<const
 /// No trailing newline.
 std::string link_counters_text(const LinkStats& s);
 
+/// A reader this far behind the board (µs) counts as late, and lost sets counted while it was
+/// late are put down to this PC's load (loss_cause_text). 20 ms is above what a working link
+/// holds back by design (an FTDI USB serial adapter's default latency timer is 16 ms) and about
+/// the worst wake-up measured with a busy loop on every core (19 ms; p99 under 5 ms;
+/// tests/bench/bench_reader_wakeup.cpp), and far below what makes a simulated rig's pty
+/// overflow (its 19 712 bytes hold 205 ms at 2 kHz), so a loss near such a lag is the PC's.
+inline constexpr std::uint64_t kReaderLateLag_us = 20'000;
+
+/// How the reader thread got scheduled (LivePipeline::Config::realtime_reader).
+enum class ReaderPriority : std::uint8_t {
+  kNotStarted,    ///< the reader has not run yet
+  kRealtime,      ///< SCHED_FIFO at ReaderScheduling::priority
+  kTurnedOff,     ///< normal priority: Config::realtime_reader is false (`redlab run --no-realtime`)
+  kNotPermitted,  ///< normal priority: RLIMIT_RTPRIO is 0 and the process may not raise it
+  kRefused,       ///< normal priority: pthread_setschedparam failed otherwise (ReaderScheduling::error)
+  kNoDeadline,    ///< normal priority: a recording played back (waits_for_room()) is never late
+};
+
+/// What the reader thread's scheduling is, as pthread_getschedparam reported it on that thread.
+struct ReaderScheduling {
+  ReaderPriority kind{ReaderPriority::kNotStarted};
+  int policy{0};    ///< SCHED_OTHER (0) or SCHED_FIFO (1), as <sched.h> numbers them
+  int priority{0};  ///< the static priority (1…99 under SCHED_FIFO, 0 otherwise)
+  int error{0};     ///< errno of the refused pthread_setschedparam (kRefused, kNotPermitted)
+};
+
+/// "real-time (SCHED_FIFO 10)", "normal priority (no RLIMIT_RTPRIO; see app/docs/run.md)",
+/// "normal priority (real-time turned off)", "normal priority (SCHED_FIFO refused: …; see
+/// app/docs/run.md)", "normal priority (a recording has no deadline)", "not started".
+std::string reader_scheduling_text(const ReaderScheduling& s);
+
+/// How far behind the board the reader has been: the lag of a set is the time it was read
+/// (RawSample::host_time_ns) minus the time the board stamped it (device_time_us), less the
+/// smallest such difference of the last one or two seconds (ReaderLagMeter). All in µs.
+struct ReaderTiming {
+  std::uint64_t lag_us{0};          ///< the oldest set of the newest read that delivered sets
+  std::uint64_t lag_max_us{0};      ///< the largest lag since start (cumulative, like LinkStats)
+  /// The largest lag seen in the one to two seconds before a read that counted a lost set (a
+  /// sequence gap, an incomplete CAN set, a ring overflow), over all such reads; 0 if none.
+  std::uint64_t lag_at_loss_us{0};
+  std::uint64_t late_reads{0};      ///< reads whose lag was ≥ kReaderLateLag_us
+  ReaderScheduling scheduling{};
+};
+
+/// The reader's lag behind the board's clock, from each delivered set's host and device times.
+/// The two clocks have an unknown offset and drift apart (a board crystal by up to ~100 ppm), so
+/// the lag is taken against the smallest host − device difference of the current and the
+/// previous window of kWindow_ns: the best-served set of the last one to two seconds counts as
+/// on time, and drift adds at most 2 s × 100 ppm = 0.2 ms. A device clock that does not advance
+/// (a board reset, no clock) starts the meter over at that set (lag 0). Pure arithmetic; one
+/// thread (the reader).
+class ReaderLagMeter {
+ public:
+  static constexpr std::int64_t kWindow_ns = 1'000'000'000;
+  /// Takes one delivered set; returns its lag (ns, ≥ 0).
+  std::int64_t add(std::int64_t host_time_ns, std::uint64_t device_time_us) noexcept;
+  void reset() noexcept { have_ = false; }
+
+ private:
+  bool have_{false};
+  std::uint64_t last_device_us_{0};
+  std::int64_t window_end_ns_{0};
+  std::int64_t current_min_{0};   ///< smallest offset (host − device, ns, modulo 2⁶⁴) this window
+  std::int64_t previous_min_{0};  ///< and in the window before (current_min_ when none)
+};
+
+/// Why sets were lost, in words for a student, from the counters and the reader's timing; empty
+/// when none were. The PC is blamed when the ring overflowed or the reader was ≥ kReaderLateLag_us
+/// behind near a loss ("this PC is overloaded (the reader fell 40 ms behind)"); the link when
+/// frames were corrupted; the board (or the simulated rig, `simulated`) when sequence numbers
+/// were skipped while the reader was on time. Several causes are joined with "; ".
+std::string loss_cause_text(const LinkStats& link, const ReaderTiming& reader, bool simulated);
+
 /// What the pipeline publishes once per processed sample set. Fixed size; copying allocates
 /// nothing.
 struct PipelineSnapshot {
@@ -116,6 +192,8 @@ struct PipelineSnapshot {
   estimators::BankResult bank{};
   /// Counters at publication (the reader's counters may lag by at most one read()).
   LinkStats link{};
+  /// The reader's lag and scheduling at publication (same delay as link).
+  ReaderTiming reader{};
   /// Time step the bank was given (s): from the device clock, or the nominal period.
   double dt_s{0.0};
   /// Calibrations installed so far (0: nominal).
@@ -167,6 +245,14 @@ class LivePipeline {
     /// stops and state() becomes kFailed with the exception's text in error(); the sets that
     /// arrive until stop() are counted in sets_discarded.
     std::function<void(const PipelineSnapshot&)> on_snapshot{};
+    /// Run the reader thread under SCHED_FIFO at realtime_priority where the system permits it
+    /// (RLIMIT_RTPRIO, app/docs/run.md "Real-time reader"), else at normal priority; either way
+    /// reader_timing().scheduling says which it got. Not for a source that waits_for_room().
+    bool realtime_reader{true};
+    /// SCHED_FIFO priority (1…99); lowered to RLIMIT_RTPRIO when that is smaller. 10 is modest:
+    /// below the kernel's interrupt threads (50), so the reader never delays the USB or serial
+    /// interrupt that delivers its bytes, and above every normal-priority program.
+    int realtime_priority{10};
   };
 
   /// Validates the configuration and builds the bank (training its net unless one is given).
@@ -203,6 +289,9 @@ class LivePipeline {
   }
   /// Current counters (reader and processing side), from any thread.
   [[nodiscard]] LinkStats link_stats() const noexcept;
+  /// The reader's lag and the scheduling it got (kNotStarted before its first start()), from
+  /// any thread; cumulative across restarts like the counters.
+  [[nodiscard]] ReaderTiming reader_timing() const noexcept;
 
   /// Installs a calibration (one conversion per channel) taking effect from the next processed
   /// set; its version is reported in every later snapshot. Throws std::invalid_argument naming
@@ -213,6 +302,13 @@ class LivePipeline {
   /// thread; the latest request wins. The mask is checked there: channels the block does not have
   /// are dropped, and a mask that leaves the block unobservable is not applied.
   void request_mask(estimators::ChannelMask working) noexcept;
+  /// Asks the processing thread to make `p_fa` the detector's per-sample false-alarm
+  /// probability before the next set (EstimatorBank::set_false_alarm_probability: the thresholds
+  /// are recomputed, detection restarts, the mask is kept; nothing allocates). Any thread; the
+  /// latest request wins. Snapshots from that set on carry it in bank.fdi.p_fa with its
+  /// threshold in bank.fdi.threshold. A value the detector refuses (outside (0, 1)) changes
+  /// nothing; the Session checks it before asking.
+  void request_false_alarm_probability(double p_fa) noexcept;
   [[nodiscard]] std::uint32_t calibration_version() const noexcept {
     return calibration_version_.load(std::memory_order_acquire);
   }
@@ -227,6 +323,7 @@ class LivePipeline {
   struct Ring;
   struct AtomicLinkStats;
   struct SnapshotBuffer;
+  struct AtomicReaderTiming;
 
   void reader_loop() noexcept;
   void processing_loop() noexcept;
@@ -234,7 +331,10 @@ class LivePipeline {
   void process(const daq::RawSample& raw) noexcept;
   void publish(PipelineSnapshot& s) noexcept;
   void report_callback_failure(const char* what) noexcept;
-  void store_reader_counters() noexcept;
+  /// Publishes the source's counters and the reader's; returns them.
+  LinkStats store_reader_counters() noexcept;
+  /// Asks for SCHED_FIFO on the calling (reader) thread as the config says; what it got.
+  [[nodiscard]] ReaderScheduling schedule_reader() const noexcept;
   void fail(const std::string& message);
 
   Config config_;
@@ -243,6 +343,11 @@ class LivePipeline {
   std::unique_ptr<Ring> ring_;
   /// link_stats()'s view: each field written by the one thread that counts it.
   std::unique_ptr<AtomicLinkStats> counters_;
+  /// reader_timing()'s view, written by the reader only.
+  std::unique_ptr<AtomicReaderTiming> timing_;
+  /// The reader's own timing (reader thread only while running, kept across restarts).
+  ReaderTiming reader_timing_{};
+  ReaderLagMeter lag_meter_{};
   /// The reader's own counts (kReader fields), the processing thread's (kProcessing fields):
   /// each touched only by its thread while running, kept across restarts.
   LinkStats reader_counts_{};
@@ -264,6 +369,8 @@ class LivePipeline {
   std::atomic<bool> calibration_pending_{false};
   std::atomic<std::uint32_t> requested_mask_{0};
   std::atomic<bool> mask_pending_{false};
+  std::atomic<double> requested_p_fa_{0.0};
+  std::atomic<bool> p_fa_pending_{false};
   std::atomic<std::uint32_t> calibration_version_{0};
 
   PipelineSnapshot work_{};  ///< the processing thread's snapshot under construction

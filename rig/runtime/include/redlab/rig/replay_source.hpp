@@ -20,15 +20,29 @@
 /// result and the run statistics come out bit for bit as in the live session: the pipeline is
 /// deterministic in the sets, their device times (dt) and their host times (the truth).
 ///
+/// A player's controls (the window's replay panel) act on the feed from any thread, through
+/// atomics the reader thread reads at each read(): pause() stops the source handing out sets (the
+/// pipeline drains what it has, so the replay clock, hence the session clock, stops at the last
+/// set handed out) and resume() goes on with the very next set, with no gap and no duplicate;
+/// set_speed() and set_fast() change the pacing from the next set on (the pacing restarts from
+/// the set due next, so a change never makes a burst or a wait). pause_before(t) replays as fast
+/// as the pipeline takes them up to the last set before session time t, then pauses with the
+/// first set at or after t next: that is a seek forward. A seek backward is a new replay (a new
+/// Session from SessionReplay::session_config()) paused before t: the estimators have memory (a
+/// Kalman filter's state), so the only exact way to stand at t is to have processed every set
+/// before it, and the sets after a seek are then processed bit for bit as in an unpaused run.
+///
 /// Threads: the source belongs to the pipeline's reader thread (it reads the file there, in
 /// chunks of kReplayChunk sets, allocating nothing once its buffer is reserved); processed() and
 /// feed_rest() belong to the processing thread (the track's only writer in a replay); the rest of
-/// the feed may be read from any thread (atomics and data fixed at construction).
+/// the feed, the controls included, may be used from any thread (atomics and data fixed at
+/// construction).
 
 #include <atomic>
 #include <chrono>
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 #include <filesystem>
 #include <memory>
 #include <string>
@@ -77,7 +91,33 @@ class ReplayFeed {
   ReplayFeed& operator=(const ReplayFeed&) = delete;
 
   [[nodiscard]] const std::filesystem::path& path() const noexcept { return path_; }
-  [[nodiscard]] const ReplayPacing& pacing() const noexcept { return pacing_; }
+  /// The pacing now (set_speed(), set_fast() change it; the construction's at first).
+  [[nodiscard]] ReplayPacing pacing() const noexcept;
+
+  // The player's controls (any thread; see the header comment).
+  /// Stops handing out sets after the one being handed out (if any).
+  void pause() noexcept;
+  /// Goes on with the next set (and cancels a pause_before() not reached yet).
+  void resume() noexcept;
+  /// True while paused (by pause(), or by pause_before() having reached its time).
+  [[nodiscard]] bool paused() const noexcept { return paused_.load(std::memory_order_acquire); }
+  /// Recorded seconds per wall-clock second from the next set on. False (and nothing changes)
+  /// for a speed that is not finite and > 0.
+  bool set_speed(double speed) noexcept;
+  /// As fast as the pipeline takes the sets (true) or paced at the speed (false).
+  void set_fast(bool fast) noexcept;
+  /// Runs as fast as the pipeline takes the sets (whatever the pacing) until the next set to hand
+  /// out is the first at or after session time `t_s` (s; host time − session_clock_zero_ns), then
+  /// pauses before it. Unpauses until then. A time at or before the next set's pauses at once.
+  void pause_before(double t_s) noexcept;
+  /// The pending pause_before() time as a host time (ns), or INT64_MAX when none is pending.
+  [[nodiscard]] std::int64_t pause_before_ns() const noexcept { return pause_before_ns_.load(std::memory_order_acquire); }
+  /// Changes whenever a control changes the pacing or pauses or resumes: the source restarts its
+  /// pacing from the next set when it sees a new value.
+  [[nodiscard]] std::uint64_t control_epoch() const noexcept { return epoch_.load(std::memory_order_acquire); }
+  /// Reader thread: the source stopped before the first set at or after `target_ns`, the
+  /// pause_before_ns() it read; pauses unless resume() or another pause_before() came since.
+  void reached_pause_time(std::int64_t target_ns) noexcept;
   /// The recording's CLOCK_MONOTONIC at session time 0 (ns): the replayed Session's origin.
   [[nodiscard]] std::int64_t session_clock_zero_ns() const noexcept { return zero_ns_; }
   /// The replay clock: the host time of the newest set processed (the origin before the first).
@@ -109,7 +149,6 @@ class ReplayFeed {
   void feed_until(std::int64_t time_ns, bool one_more) noexcept;
 
   std::filesystem::path path_;
-  ReplayPacing pacing_;
   std::int64_t zero_ns_;
   std::uint64_t total_sets_;
   std::vector<TablePoll> polls_;
@@ -123,6 +162,12 @@ class ReplayFeed {
   alignas(64) std::atomic<std::uint64_t> next_row_{0};
   std::atomic<std::uint64_t> delivered_{0};
   std::atomic<bool> at_end_{false};
+  // The controls (written by any thread, read by the reader at each read()).
+  alignas(64) std::atomic<double> speed_;
+  std::atomic<bool> fast_;
+  std::atomic<bool> paused_{false};
+  std::atomic<std::int64_t> pause_before_ns_{INT64_MAX};
+  std::atomic<std::uint64_t> epoch_{0};
 };
 
 /// The recorded sets as a SampleSource (lifecycle and statuses of sample_source.hpp). open()
@@ -169,6 +214,9 @@ class ReplaySampleSource final : public SampleSource {
   bool have_origin_{false};
   std::chrono::steady_clock::time_point origin_wall_{};
   std::int64_t origin_host_ns_{0};
+  /// The feed's control_epoch() the pacing origin was taken at, and the speed then.
+  std::uint64_t epoch_seen_{0};
+  double speed_{1.0};
 };
 
 }  // namespace redlab::rig

@@ -236,8 +236,16 @@ class SerialSampleSource final : public SampleSource {
  private:
   daq::SerialPort port_;
   daq::serial::SerialDecoder decoder_;
-  /// One read's worth of bytes: 16 largest wire frames.
-  std::array<std::uint8_t, 16 * daq::serial::kMaxWireFrameSize> buffer_{};
+  /// One read's worth of bytes: 4096, all that a tty's line discipline hands out at once (its
+  /// read buffer, N_TTY_BUF_SIZE; a raw pty returns at most 4095 per read()), so one read after
+  /// a late wake-up takes everything n_tty holds. What a late reader can afford is the kernel's
+  /// buffer behind it, read out 4 KiB per call without sleeping in between: a pty holds
+  /// 19 712 bytes before its writer gets EAGAIN (bench_reader_wakeup BM_PtyCapacity), 205 ms
+  /// of n4-octa frames at 2 kHz (48 bytes each, 96 kB/s), 112 ms of the largest (88 bytes); a
+  /// USB serial port adds the tty flip buffers. The worst reader wake-up measured with a busy
+  /// loop on every core was 19 ms (normal priority; p99 0.5–4.5 ms): 4096 bytes (42 ms of
+  /// n4-octa frames at 2 kHz) take that backlog in one read, and the pty holds ten times it.
+  std::array<std::uint8_t, 4096> buffer_{};
   bool was_connected_{true};
   detail::SequenceBridge bridge_;
 };

@@ -47,6 +47,7 @@
 #include <vector>
 
 #include "redlab/daq/serial_port.hpp"
+#include "redlab/rig/faulted_source.hpp"
 #include "redlab/rig/live_pipeline.hpp"
 #include "redlab/rig/run_stats.hpp"
 #include "redlab/rig/sample_tap.hpp"
@@ -55,6 +56,7 @@
 #include "redlab/rig/session_command.hpp"
 #include "redlab/rig/sim_component.hpp"
 #include "redlab/rig/table_link.hpp"
+#include "redlab/rig/trace_tap.hpp"
 
 namespace redlab::rig {
 
@@ -86,6 +88,12 @@ struct SessionConfig {
   std::string calibration_text;
   /// Sample rate the board is configured for (Hz); 0 when not known.
   double rate_Hz{0.0};
+  /// A real board's channels for software faults (faulted_source.hpp; used with no simulated rig
+  /// and no replay): rig_session_config() fills them from the rig file's sensor models. Empty:
+  /// derived from the pipeline's conversion and noise, without the sensors' rails (no dead-rail).
+  std::vector<ReadingChannel> reading_channels;
+  /// Seed of the software faults' noise and dropout draws.
+  std::uint64_t software_fault_seed{1};
   /// A recorded session played back instead of a board and a table (replay_source.hpp;
   /// session_replay.hpp makes the whole config): the pipeline reads the recorded sets, the
   /// table's track is fed the recorded polls, and the session clock is the recording's (events,
@@ -184,6 +192,9 @@ class Session {
   [[nodiscard]] const estimators::Block& block() const noexcept { return config_.pipeline.block; }
   [[nodiscard]] const SessionConfig& config() const noexcept { return config_; }
   [[nodiscard]] bool simulated() const noexcept { return sim_ != nullptr; }
+  /// True when fault, clear and noise act on the board's readings in software (a real board, not
+  /// a replay): faulted_source.hpp. A session takes them when simulated() or software_faults().
+  [[nodiscard]] bool software_faults() const noexcept { return software_faults_ != nullptr; }
   /// The simulated rig component (null without one).
   [[nodiscard]] SimRigComponent* sim() noexcept { return sim_.get(); }
   [[nodiscard]] const SensorLink* sensors() const noexcept { return sensors_.get(); }
@@ -196,6 +207,12 @@ class Session {
   std::shared_ptr<SampleTap> open_tap() { return taps_->open(); }
   /// Stops feeding `tap` (any thread).
   void close_tap(const std::shared_ptr<SampleTap>& tap) noexcept { taps_->close(tap); }
+  /// A tap receiving the trace point of every set processed from now on (trace_tap.hpp: the six
+  /// estimates, the truth when known, the detector, the readings), for the window's charts; null
+  /// when TraceTaps::kSlots are open. Any thread, also before start().
+  std::shared_ptr<TraceTap> open_trace_tap() { return traces_->open(); }
+  /// Stops feeding `tap` (any thread).
+  void close_trace_tap(const std::shared_ptr<TraceTap>& tap) noexcept { traces_->close(tap); }
   /// The table's state at a sample set's host time (CLOCK_MONOTONIC ns), interpolated between
   /// its polls (table_link.hpp): known = false until the poll after it has arrived, or when
   /// there is no table. Any thread once start() has returned.
@@ -224,10 +241,13 @@ class Session {
   SessionConfig config_;
   std::atomic<std::int64_t> t0_ns_{0};
   std::unique_ptr<SimRigComponent> sim_;
+  /// Software faults on a real board's readings (null with a simulated rig or in a replay).
+  std::shared_ptr<SoftwareFaults> software_faults_;
   std::unique_ptr<SensorLink> sensors_;
   std::unique_ptr<TableLink> table_;
   std::unique_ptr<RunStats> stats_;
   std::unique_ptr<SampleTaps> taps_{std::make_unique<SampleTaps>()};
+  std::unique_ptr<TraceTaps> traces_{std::make_unique<TraceTaps>()};
 
   // Commands (submit → control thread) and their outcomes.
   mutable std::mutex command_mutex_;

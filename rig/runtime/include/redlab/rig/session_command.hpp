@@ -3,7 +3,7 @@
 /// shared by `redlab run --at`, the dashboard's keys and the window:
 ///   table:           move ROLL PITCH [SPEED]   (°, °, °/s)  |  home | stop | estop | reset
 ///   simulated rig:   fault SENSOR KIND [VALUE] | clear [SENSOR] | noise FACTOR
-///   fault detector:  readmit SENSOR | readmit all
+///   fault detector:  readmit SENSOR | readmit all | p-fa P   (per-sample false-alarm probability, 0 < P < 0.5)
 ///   session:         recover sensors|table
 /// SENSOR is 1-based; KIND is stuck, dead-zero, dead-rail, bias-step M/S2, bias-ramp M/S2_PER_S,
 /// noise FACTOR, scale FACTOR, dropout PROBABILITY. Calibrations are set by value only.
@@ -35,6 +35,7 @@ struct SessionCommand {
     kSetCalibration,    ///< `calibration`: one conversion per channel
     kClearCalibration,  ///< back to the session's configured conversion
     kRecover,           ///< `component`: "sensors" or "table"
+    kFalseAlarm,        ///< `p_fa`: the detector's per-sample false-alarm probability from now on
   };
   Kind kind{Kind::kTable};
   std::string text;  ///< as written (normalised spacing), used in messages and the event log
@@ -43,6 +44,7 @@ struct SessionCommand {
   int sensor{-1};
   std::vector<NominalConversion> calibration;
   std::string component;
+  double p_fa{0.0};  ///< kFalseAlarm: 0 < p_fa < 0.5
 };
 
 /// Parses and checks one command for a block of `sensor_count` sensors.
