@@ -4,11 +4,14 @@
 /// wrong and what to do, then throws CLI::RuntimeError(code) with a status of
 /// app/docs/exit-codes.md (run_subcommand() in command_errors.hpp does both).
 
+#include <cstdint>
+#include <string>
 #include <vector>
 
 #include <CLI/CLI.hpp>
 
 #include "redlab/estimators/calibration.hpp"
+#include "redlab/rig/session.hpp"
 
 namespace redlab::app {
 
@@ -23,6 +26,21 @@ void add_sim_command(CLI::App& app);
 estimators::TableOffsets table_tilt(const std::vector<double>& degrees);
 
 // -- run: run and table commands --
+/// The bench a front end's options choose (`redlab run` and `redlab gui` take the same ones).
+struct BenchChoice {
+  bool rig_given{false};  ///< --rig given: a real rig from `rig`
+  std::string rig;
+  std::string block;
+  double rate_Hz{0.0};
+  std::uint64_t seed{0};
+  bool unit_spread{false};
+  bool nominal{false};
+  std::string cal;
+  std::vector<double> table_tilt_deg;
+};
+/// Its SessionConfig: the simulated rig in a child process, or the rig file's. Throws UsageError
+/// naming the option or the file's line.
+rig::SessionConfig bench_session_config(const BenchChoice& b);
 /// `redlab run ...`: the live view, on the simulated rig or a rig file (app/docs/run.md).
 void add_run_command(CLI::App& app);
 /// `redlab table status|move|home|stop|estop|reset`: the tilt table alone (app/docs/table.md).

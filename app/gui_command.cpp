@@ -97,28 +97,10 @@ struct GuiArgs {
   CLI::Option* seconds_opt{nullptr};
 };
 
-/// The bench, as `redlab run` chooses it (run_command.cpp's session_config, with the same
-/// options): the simulated rig in a child process unless --rig.
+/// The bench, chosen as `redlab run` chooses it (bench_session_config, the same options).
 rig::SessionConfig gui_session_config(const GuiArgs& a) {
-  try {
-    if (a.rig_opt->count() == 0) {
-      rig::SimBenchOptions o;
-      o.block = a.block;
-      o.rate_Hz = a.rate_Hz;
-      o.seed = a.seed;
-      o.unit_spread = a.unit_spread;
-      o.nominal = a.nominal;
-      o.calibration = a.cal;
-      o.exe = "/proc/self/exe";
-      if (!a.table_tilt_deg.empty()) o.table_tilt = table_tilt(a.table_tilt_deg);
-      return rig::simulated_session_config(o);
-    }
-    return rig::rig_session_config(rig::load_rig_file(a.rig), a.cal);
-  } catch (const rig::SessionSetupError& e) {
-    throw UsageError(e.what());
-  } catch (const rig::RigFileError& e) {
-    throw UsageError(e.what());
-  }
+  return bench_session_config({a.rig_opt->count() != 0, a.rig, a.block, a.rate_Hz, a.seed, a.unit_spread,
+                               a.nominal, a.cal, a.table_tilt_deg});
 }
 
 /// The one sentence for a machine without a usable display.

@@ -214,25 +214,8 @@ void print_summary(const rig::RunStatsView& stats, const std::vector<rig::FdiEve
 }
 
 rig::SessionConfig session_config(const RunArgs& a) {
-  try {
-    if (a.rig_opt->count() == 0) {
-      rig::SimBenchOptions o;
-      o.block = a.block;
-      o.rate_Hz = a.rate_Hz;
-      o.seed = a.seed;
-      o.unit_spread = a.unit_spread;
-      o.nominal = a.nominal;
-      o.calibration = a.cal;
-      o.exe = "/proc/self/exe";
-      if (!a.table_tilt_deg.empty()) o.table_tilt = table_tilt(a.table_tilt_deg);
-      return rig::simulated_session_config(o);
-    }
-    return rig::rig_session_config(rig::load_rig_file(a.rig), a.cal);
-  } catch (const rig::SessionSetupError& e) {
-    throw UsageError(e.what());
-  } catch (const rig::RigFileError& e) {
-    throw UsageError(e.what());
-  }
+  return bench_session_config({a.rig_opt->count() != 0, a.rig, a.block, a.rate_Hz, a.seed, a.unit_spread,
+                               a.nominal, a.cal, a.table_tilt_deg});
 }
 
 bool in_error(const rig::SessionSnapshot& s, const std::string& name, std::string& why) {
@@ -579,6 +562,28 @@ ExitCode run(const RunArgs& a) {
 }  // namespace
 
 // -- run: run command --
+rig::SessionConfig bench_session_config(const BenchChoice& b) {
+  try {
+    if (!b.rig_given) {
+      rig::SimBenchOptions o;
+      o.block = b.block;
+      o.rate_Hz = b.rate_Hz;
+      o.seed = b.seed;
+      o.unit_spread = b.unit_spread;
+      o.nominal = b.nominal;
+      o.calibration = b.cal;
+      o.exe = "/proc/self/exe";
+      if (!b.table_tilt_deg.empty()) o.table_tilt = table_tilt(b.table_tilt_deg);
+      return rig::simulated_session_config(o);
+    }
+    return rig::rig_session_config(rig::load_rig_file(b.rig), b.cal);
+  } catch (const rig::SessionSetupError& e) {
+    throw UsageError(e.what());
+  } catch (const rig::RigFileError& e) {
+    throw UsageError(e.what());
+  }
+}
+
 void add_run_command(CLI::App& app) {
   auto args = std::make_shared<RunArgs>();
   CLI::App* cmd = app.add_subcommand(
